@@ -1,0 +1,1 @@
+"""Controllers for quadsim: linear MPC per subsystem, offset-free tracking, nonlinear MPC."""

@@ -1,0 +1,54 @@
+"""The ``quadsim`` command. The only place that wires the simulator and the controllers together.
+
+Each subcommand lives in its own module with ``register(subparsers)``; user mistakes become one
+line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from quadsim.errors import QuadsimError
+
+# Subcommand modules, in the order ``quadsim --help`` lists them.
+COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2 (argparse's own convention)
+        self.exit(2, f"quadsim: error: {message} (see quadsim {self.prog.split()[-1]} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="quadsim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"quadsim.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"quadsim.cli.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except QuadsimError as exc:
+        print(f"quadsim: error: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"quadsim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("quadsim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

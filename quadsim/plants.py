@@ -1,0 +1,257 @@
+"""Plants: the MuJoCo physics and the analytic course model behind one small interface.
+
+A plant holds the 12-state, applies rotor thrusts with zero-order hold over a period and
+reports faults. Disturbances (an input bias on every rotor, an extra payload mass) are plant
+settings: the controller does not know them.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from pathlib import Path
+from typing import Protocol
+
+import mujoco
+import numpy as np
+import scipy.integrate
+
+from quadsim import state as S
+from quadsim.dynamics import Kinematics, dynamics
+from quadsim.params import QuadParams, load_model, params_from_model
+
+# Fine samples inside each control period, for smooth replay and video [s].
+DEFAULT_SAMPLE_DT = 0.02
+FLOOR_GEOM = "floor"
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """Disturbances a plant applies without the controller's knowledge.
+
+    Attributes:
+        bias: added to every rotor's thrust command (course units; the course used -0.1).
+        payload: extra mass [kg] carried at the centre of mass (mass and inertia change).
+    """
+
+    bias: float = 0.0
+    payload: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.bias):
+            raise ValueError("bias must be a finite number")
+        if not (np.isfinite(self.payload) and self.payload >= 0):
+            raise ValueError(f"payload must be a mass >= 0 kg, got {self.payload}")
+
+
+class Plant(Protocol):
+    """What the runner needs from a plant."""
+
+    name: str
+    params: QuadParams
+    disturbance: Disturbance
+    sample_dt: float
+
+    def reset(self, x0: np.ndarray) -> None: ...
+
+    def step(self, u: np.ndarray, dt: float) -> np.ndarray:
+        """Hold rotor thrusts u (4,) for dt [s]; return the new 12-state."""
+
+    def state(self) -> np.ndarray: ...
+
+    def applied(self, u: np.ndarray) -> np.ndarray:
+        """Thrusts the rotors really produce for command u (bias added, limits applied)."""
+
+    def fault(self) -> str | None:
+        """None while flying; else a short reason ('crash: ...', 'nan: ...')."""
+
+    @property
+    def trace(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fine samples (t offsets (k,), states (k, 12)) of the last step, end included."""
+
+
+def _applied(params: QuadParams, disturbance: Disturbance, u: np.ndarray) -> np.ndarray:
+    return np.clip(np.asarray(u, dtype=float) + disturbance.bias, params.u_min, params.u_max)
+
+
+def _substeps(dt: float, step: float, what: str) -> int:
+    n = round(dt / step)
+    if n < 1 or abs(n * step - dt) > 1e-9 * max(dt, 1.0):
+        raise ValueError(f"{what} {dt} s is not a whole multiple of {step} s; choose a multiple")
+    return n
+
+
+class MujocoPlant:
+    """The high-fidelity plant: MuJoCo integrates the MJCF with the thrusts held.
+
+    Args:
+        model: compiled MjModel, MJCF path, or None for models/scene.xml (copied).
+        disturbance: input bias and payload.
+        sample_dt: spacing of the fine samples kept for replay/video [s]; a multiple of the
+            physics timestep.
+    """
+
+    name = "mujoco"
+
+    def __init__(
+        self,
+        model: mujoco.MjModel | str | Path | None = None,
+        *,
+        disturbance: Disturbance = Disturbance(),
+        sample_dt: float = DEFAULT_SAMPLE_DT,
+    ) -> None:
+        model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        # A private copy: a payload must never change the caller's model.
+        self.model = copy.deepcopy(model)
+        self.disturbance = disturbance
+        nominal = params_from_model(self.model)
+        if disturbance.payload:
+            body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "quad")
+            loaded = nominal.with_payload(disturbance.payload)
+            self.model.body_mass[body] = loaded.mass
+            self.model.body_inertia[body] = loaded.inertia
+        self.data = mujoco.MjData(self.model)
+        if disturbance.payload:
+            mujoco.mj_setConst(self.model, self.data)
+        self.params = params_from_model(self.model)
+        self.timestep = float(self.model.opt.timestep)
+        self.sample_dt = sample_dt
+        self._steps_per_sample = _substeps(sample_dt, self.timestep, "sample period")
+        self._trace = (np.zeros(1), np.zeros((1, S.NX)))
+        self._fault: str | None = None
+        self.reset(np.zeros(S.NX))
+
+    def reset(self, x0: np.ndarray) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        qpos, qvel = S.state_to_mujoco(x0)
+        self.data.qpos[:], self.data.qvel[:] = qpos, qvel
+        mujoco.mj_forward(self.model, self.data)
+        self._fault = None
+        self._trace = (np.zeros(1), self.state()[None, :])
+
+    def state(self) -> np.ndarray:
+        return S.state_from_mujoco(self.data.qpos, self.data.qvel)
+
+    def applied(self, u: np.ndarray) -> np.ndarray:
+        return _applied(self.params, self.disturbance, u)
+
+    def step(self, u: np.ndarray, dt: float) -> np.ndarray:
+        n = _substeps(dt, self.timestep, "control period")
+        self.data.ctrl[:] = self.applied(u)
+        times, states = [0.0], [self.state()]
+        done = 0
+        while done < n:
+            chunk = min(self._steps_per_sample, n - done)
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            done += chunk
+            times.append(done * self.timestep)
+            states.append(self.state())
+        self._trace = (np.asarray(times), np.asarray(states))
+        x = states[-1]
+        if not np.all(np.isfinite(x)):
+            self._fault = "nan: the physics state became non-finite"
+        elif self.data.ncon > 0:
+            self._fault = f"crash: contact with the ground at z = {x[S.Z]:.2f} m"
+        return x
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    @property
+    def trace(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._trace
+
+    @property
+    def ground_height(self) -> float:
+        return _ground_height(self.model)
+
+
+def _ground_height(model: mujoco.MjModel | None) -> float:
+    if model is None:
+        return -np.inf
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    return float(model.geom_pos[floor, 2]) if floor >= 0 else -np.inf
+
+
+class AnalyticPlant:
+    """The analytic model integrated like the course plant (adaptive Runge-Kutta, tight tolerance).
+
+    Args:
+        kinematics: ``"course"`` (the course model) or ``"rigid"`` (exact Euler kinematics).
+        model: MJCF the parameters (and the ground height, for crash detection) come from.
+        disturbance: input bias and payload.
+        sample_dt: spacing of the fine samples [s].
+        rtol, atol: integrator tolerances (DOP853).
+    """
+
+    def __init__(
+        self,
+        kinematics: Kinematics = "course",
+        *,
+        model: mujoco.MjModel | str | Path | None = None,
+        disturbance: Disturbance = Disturbance(),
+        sample_dt: float = DEFAULT_SAMPLE_DT,
+        rtol: float = 1e-10,
+        atol: float = 1e-12,
+    ) -> None:
+        model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        self.kinematics = kinematics
+        self.name = "analytic" if kinematics == "course" else "rigid"
+        self.disturbance = disturbance
+        nominal = params_from_model(model)
+        self.params = nominal.with_payload(disturbance.payload) if disturbance.payload else nominal
+        self.ground_height = _ground_height(model)
+        self.sample_dt = sample_dt
+        self.rtol, self.atol = rtol, atol
+        self.reset(np.zeros(S.NX))
+
+    def reset(self, x0: np.ndarray) -> None:
+        self._x = np.asarray(x0, dtype=float).copy()
+        self._fault: str | None = None
+        self._trace = (np.zeros(1), self._x[None, :])
+
+    def state(self) -> np.ndarray:
+        return self._x.copy()
+
+    def applied(self, u: np.ndarray) -> np.ndarray:
+        return _applied(self.params, self.disturbance, u)
+
+    def step(self, u: np.ndarray, dt: float) -> np.ndarray:
+        if dt <= 0:
+            raise ValueError(f"step length must be > 0 s, got {dt}")
+        u_applied = self.applied(u)
+        n = max(1, round(dt / self.sample_dt))
+        t_eval = np.linspace(0.0, dt, n + 1)
+        sol = scipy.integrate.solve_ivp(
+            lambda _t, x: dynamics(x, u_applied, self.params, self.kinematics),
+            (0.0, dt), self._x, method="DOP853", t_eval=t_eval, rtol=self.rtol, atol=self.atol,
+        )
+        if not sol.success or not np.all(np.isfinite(sol.y)):
+            self._fault = f"nan: integration failed ({sol.message})"
+            return self._x.copy()
+        self._trace = (sol.t, sol.y.T.copy())
+        self._x = sol.y[:, -1].copy()
+        if self._x[S.Z] <= self.ground_height:
+            self._fault = f"crash: reached the ground at z = {self.ground_height:.2f} m"
+        return self._x.copy()
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    @property
+    def trace(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._trace
+
+
+PLANTS = ("mujoco", "analytic", "rigid")
+
+
+def make_plant(name: str, *, model=None, disturbance: Disturbance = Disturbance()) -> Plant:
+    """Build a plant by name: ``mujoco``, ``analytic`` (the course model) or ``rigid``."""
+    if name == "mujoco":
+        return MujocoPlant(model, disturbance=disturbance)
+    if name == "analytic":
+        return AnalyticPlant("course", model=model, disturbance=disturbance)
+    if name == "rigid":
+        return AnalyticPlant("rigid", model=model, disturbance=disturbance)
+    raise ValueError(f"unknown plant {name!r}; choose one of {', '.join(PLANTS)}")
