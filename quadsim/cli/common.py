@@ -1,0 +1,113 @@
+"""Pieces shared by the subcommands: building plants, references and controllers from options."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from quadsim import state as S
+from quadsim.errors import QuadsimError
+from quadsim.plants import PLANTS, Disturbance, make_plant
+from quadsim.quad import Quad
+from quadsim.references import ConstantReference, LettersPath
+
+REFERENCES = ("mpc", "hover", "step")
+
+# controller name -> (module, factory function). Each factory takes (quad, args) and returns a
+# controller; it reads only the options it knows (getattr with defaults).
+CONTROLLERS: dict[str, tuple[str, str]] = {
+    "linear": ("controllers.linear_mpc", "from_cli"),
+    "offset-free": ("controllers.offset_free", "from_cli"),
+    "nmpc": ("controllers.nmpc", "from_cli"),
+}
+
+
+def finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def positive_float(text: str) -> float:
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return value
+
+
+def add_plant_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plant", choices=PLANTS, default="mujoco",
+                        help="mujoco (physics, default), analytic (course model) or rigid")
+    parser.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
+    parser.add_argument("--bias", type=finite_float, default=0.0,
+                        help="thrust bias added to every rotor (the course used -0.1)")
+    parser.add_argument("--payload", type=finite_float, default=0.0, metavar="KG",
+                        help="extra mass carried at the centre of mass [kg]")
+
+
+def build_plant(args: argparse.Namespace):
+    if args.payload < 0:
+        raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")
+    return make_plant(args.plant, model=args.model, disturbance=Disturbance(bias=args.bias, payload=args.payload))
+
+
+def build_reference(args: argparse.Namespace):
+    """The reference and the start state (at rest) chosen by --reference/--target/--start."""
+    start = np.zeros(S.NX)
+    if args.start is not None:
+        start[[S.X, S.Y, S.Z, S.GAMMA]] = args.start
+    if args.reference == "mpc":
+        return LettersPath(tf=args.tf), start
+    target = tuple(args.target) if args.target is not None else (0.0, 0.0, 0.0, 0.0)
+    if args.reference == "hover" and args.start is None:
+        start[[S.X, S.Y, S.Z, S.GAMMA]] = target
+    return ConstantReference(target, name=args.reference), start
+
+
+def build_controller(name: str, quad: Quad, args: argparse.Namespace):
+    module_name, factory = CONTROLLERS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            raise QuadsimError(f"controller {name!r} is not available in this version") from None
+        raise
+    return getattr(module, factory)(quad, args)
+
+
+def print_json(obj: Any) -> None:
+    json.dump(obj, sys.stdout, indent=2, default=_json_default)
+    sys.stdout.write("\n")
+
+
+def _json_default(obj: Any):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+def print_table(rows: list[tuple], header: tuple) -> None:
+    cells = [tuple(str(c) for c in header)] + [tuple(_fmt(c) for c in r) for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    for j, row in enumerate(cells):
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
+        if j == 0:
+            print("  ".join("-" * w for w in widths))
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)

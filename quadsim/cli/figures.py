@@ -1,0 +1,50 @@
+"""``quadsim figures``: the report's figures as PNG files (renders/figures/ by default).
+
+Figure makers live in the modules listed in FIGURE_MODULES; each exposes
+``FIGURES: dict[str, Callable[[Path], list[Path]]]`` (name -> function(outdir) -> files written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+FIGURE_MODULES = ("quadsim.cli.figures_linear", "quadsim.cli.figures_offset_free", "quadsim.cli.figures_nmpc")
+
+
+def available() -> dict:
+    figures: dict = {}
+    for name in FIGURE_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        figures.update(module.FIGURES)
+    return figures
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("figures", help="make the report's figures (PNG)")
+    p.add_argument("names", nargs="*", help="figures to make (default: all); --list shows them")
+    p.add_argument("--out", type=Path, default=Path("renders/figures"), help="output folder")
+    p.add_argument("--list", action="store_true", help="list the figure names and exit")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    figures = available()
+    if args.list:
+        for name in figures:
+            print(name)
+        return 0
+    unknown = [n for n in args.names if n not in figures]
+    if unknown:
+        raise ValueError(f"unknown figure(s) {', '.join(unknown)}; see quadsim figures --list")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name in args.names or list(figures):
+        for path in figures[name](args.out):
+            print(f"{name}: wrote {path}")
+    return 0
