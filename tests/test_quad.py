@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.signal
 
 from quadsim import state as S
 from quadsim.errors import TrimError
@@ -75,8 +76,6 @@ def test_zoh_discretization_matches_the_derived_values(quad):
 
 
 def test_c2d_agrees_with_scipy_signal_discretization(quad, rng):
-    import scipy.signal
-
     a, b = rng.normal(size=(3, 3)), rng.normal(size=(3, 1))
     ad, bd = c2d(a, b, 0.1)
     ad_ref, bd_ref, *_ = scipy.signal.cont2discrete((a, b, np.eye(3), np.zeros((3, 1))), 0.1, method="zoh")
