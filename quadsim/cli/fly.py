@@ -25,6 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ts", type=common.positive_float, default=0.2, help="control period [s]")
     p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
     p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
+    p.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
+                   help="attitude kinematics of the NMPC's prediction model")
+    p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
+                   help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.set_defaults(func=run)
 
