@@ -83,9 +83,13 @@ class IpoptSolver:
         })
         self._opti = opti
         self._lam_shift = _shift_index(blocks)
+        # Opti builds (and expands) the NLP at its first solve: pay that here, with a hover
+        # problem, so that it counts as build time and not as the first step's solve time.
+        self.reset()
+        self.solve(np.zeros(S.NX), np.zeros(4))
+        self.reset()
         self.build_s = time.perf_counter() - start
         self.compile_s = 0.0
-        self.reset()
 
     def reset(self) -> None:
         """Forget the warm start; the next solve starts from hover at the measured state."""
