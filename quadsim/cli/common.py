@@ -85,6 +85,53 @@ def build_controller(name: str, quad: Quad, args: argparse.Namespace):
     return getattr(module, factory)(quad, args)
 
 
+def add_video_options(parser: argparse.ArgumentParser) -> None:
+    """Options of the offscreen video (``quadsim render`` and the video at the end of ``fly``)."""
+    from quadsim.render import CAMERAS, VideoSettings
+
+    default = VideoSettings()
+    group = parser.add_argument_group("video")
+    group.add_argument("--camera", choices=CAMERAS, default=default.camera,
+                       help="chase (follows the quad, default) or overview (fixed, whole path)")
+    group.add_argument("--width", type=int, default=None, help=f"frame width [px] (default {default.width})")
+    group.add_argument("--height", type=int, default=None, help=f"frame height [px] (default {default.height})")
+    group.add_argument("--fps", type=positive_float, default=default.fps, help="video frame rate [1/s]")
+    group.add_argument("--hd", action="store_true",
+                       help="1920x1080 with shadows, reflections and anti-aliasing (slower than real time on a CPU)")
+
+
+def video_settings(args: argparse.Namespace):
+    """VideoSettings from the options of :func:`add_video_options`."""
+    from quadsim.render import VideoSettings
+
+    default = VideoSettings()
+    width = args.width or (1920 if args.hd else default.width)
+    height = args.height or (1080 if args.hd else default.height)
+    return VideoSettings(width=width, height=height, fps=args.fps, camera=args.camera,
+                         quality="high" if args.hd else "fast")
+
+
+class ProgressSink:
+    """Runner sink showing a tqdm progress bar of the simulated time on stderr (only on a terminal)."""
+
+    def __init__(self, duration: float, *, desc: str = "fly") -> None:
+        self.duration, self.desc = duration, desc
+        self._bar = None
+
+    def begin(self, info: dict) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=round(self.duration, 2), unit="s", desc=self.desc, disable=None, leave=False,
+                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+
+    def record(self, step) -> None:
+        self._bar.n = round(float(step.fine_t[-1]) if len(step.fine_t) else step.t, 2)
+        self._bar.refresh()
+
+    def end(self, run) -> None:
+        self._bar.close()
+
+
 def print_json(obj: Any) -> None:
     json.dump(obj, sys.stdout, indent=2, default=_json_default)
     sys.stdout.write("\n")

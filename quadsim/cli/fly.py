@@ -1,11 +1,21 @@
-"""``quadsim fly``: fly a controller on a plant along a reference and summarize the run."""
+"""``quadsim fly``: fly a controller on a plant along a reference and summarize the run.
+
+Every run is logged (renders/NAME.mcap, streamed while it flies) and, unless ``--no-video``,
+rendered to renders/NAME.mp4 at the end.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 from quadsim.cli import common
+from quadsim.gl import GLUnavailable
+from quadsim.log import McapSink
+from quadsim.params import load_model
 from quadsim.quad import Quad
+from quadsim.render import render_run
 from quadsim.runner import RunStatus, simulate
 
 
@@ -30,6 +40,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
                    help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    out = p.add_argument_group("output")
+    out.add_argument("--name", default=None,
+                     help="name of the outputs renders/NAME.mcap and .mp4 (default CONTROLLER-REFERENCE-PLANT)")
+    out.add_argument("--log", type=Path, default=None, metavar="PATH", help="MCAP log (default renders/NAME.mcap)")
+    out.add_argument("--video", type=Path, default=None, metavar="PATH", help="video (default renders/NAME.mp4)")
+    out.add_argument("--no-video", action="store_true", help="do not render the video at the end")
+    common.add_video_options(p)
     p.set_defaults(func=run)
 
 
@@ -47,8 +64,23 @@ def run(args: argparse.Namespace) -> int:
         "disturbance": {"bias": args.bias, "payload": args.payload},
         "reference": reference.config(),
     }
-    run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info)
-    summary = run_.summary()
+    name = args.name or f"{args.controller}-{args.reference}-{plant.name}"
+    log_path = args.log or Path("renders") / f"{name}.mcap"
+    settings = None if args.no_video else common.video_settings(args)  # option errors before flying
+    sinks = [McapSink(log_path, model_path=args.model), common.ProgressSink(duration)]
+    run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info, sinks=sinks)
+    outputs = {"log": str(log_path)}
+    if run_.status is not RunStatus.COMPLETE:
+        print(f"quadsim: the run ended early ({run_.status.value}): {run_.reason or run_.status.message}; "
+              f"logged up to there in {log_path}", file=sys.stderr)
+    if settings is not None and run_.status is not RunStatus.INTERRUPTED:
+        video = args.video or log_path.with_suffix(".mp4")
+        try:
+            result = render_run(run_, video, model=load_model(args.model), settings=settings)
+            outputs["video"] = str(result.path)
+        except GLUnavailable as exc:  # the flight and its log are the product; the video is optional
+            print(f"quadsim: video skipped: {exc}", file=sys.stderr)
+    summary = {**run_.summary(), **outputs}
     if args.json:
         common.print_json(summary)
     else:
