@@ -17,6 +17,7 @@ from controllers.nmpc_model import Weights, discrete_model
 from controllers.nmpc_solution import Plan, SolveResult
 from quadsim import state as S
 from quadsim.cli import main
+from quadsim.cli.sweep_horizon import smallest_feasible, sweep
 from quadsim.dynamics import dynamics, rk4_step
 from quadsim.plants import make_plant
 from quadsim.references import LettersPath
@@ -222,3 +223,24 @@ def test_fly_nmpc_from_the_command_line(capsys):
                  "--target", "0.5", "0", "0.5", "0", "--duration", "2", "--horizon", "10", "--json"])
     assert code == 0
     assert '"fallbacks": 0' in capsys.readouterr().out
+
+
+def test_sweep_horizon_from_the_command_line(capsys):
+    code = main(["sweep-horizon", "--horizons", "3", "6", "--plant", "analytic", "--duration", "2", "--json"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert '"smallest_feasible_N"' in out and '"N": 6' in out
+
+
+def test_smallest_feasible_needs_every_longer_horizon_feasible():
+    rows = [{"N": n, "feasible": ok} for n, ok in [(2, True), (3, False), (5, True), (10, True)]]
+    assert smallest_feasible(rows) == 5
+    assert smallest_feasible([{"N": 4, "feasible": False}]) is None
+
+
+@pytest.mark.slow
+def test_report_claim_smallest_feasible_horizon_is_5(quad):
+    """Report section 6: N = 5 was the smallest feasible horizon; on MuJoCo N = 4 crashes."""
+    rows = sweep(lambda: make_plant("mujoco"), quad, [4, 5, 6])
+    assert [r["feasible"] for r in rows] == [False, True, True]
+    assert smallest_feasible(rows) == 5

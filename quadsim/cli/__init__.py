@@ -13,7 +13,7 @@ import sys
 from quadsim.errors import QuadsimError
 
 # Subcommand modules, in the order ``quadsim --help`` lists them.
-COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench")
+COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench", "sweep_horizon")
 
 
 class _Parser(argparse.ArgumentParser):
