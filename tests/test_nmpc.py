@@ -218,9 +218,10 @@ def test_fast_path_tracks_within_5_percent_of_ipopt(quad, nmpc_path_run):
     assert nmpc_path_run.summary()["path_rmse_m"] <= 1.05 * ipopt["path_rmse_m"]
 
 
-def test_fly_nmpc_from_the_command_line(capsys):
+def test_fly_nmpc_from_the_command_line(capsys, tmp_path):
     code = main(["fly", "--controller", "nmpc", "--plant", "analytic", "--reference", "step",
-                 "--target", "0.5", "0", "0.5", "0", "--duration", "2", "--horizon", "10", "--json"])
+                 "--target", "0.5", "0", "0.5", "0", "--duration", "2", "--horizon", "10", "--json",
+                 "--no-video", "--log", str(tmp_path / "nmpc.mcap")])
     assert code == 0
     assert '"fallbacks": 0' in capsys.readouterr().out
 
