@@ -63,3 +63,8 @@ class FailingController(PDController):
         if t >= self.fail_at:
             raise RuntimeError("solver exploded")
         return super().step(x, ref, t)
+
+
+def from_cli(quad, args) -> PDController:
+    """Factory in the shape of quadsim.cli.common.CONTROLLERS entries (for CLI tests)."""
+    return PDController(quad.params, ts=args.ts)
