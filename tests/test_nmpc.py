@@ -245,3 +245,12 @@ def test_report_claim_smallest_feasible_horizon_is_5(quad):
     rows = sweep(lambda: make_plant("mujoco"), quad, [4, 5, 6])
     assert [r["feasible"] for r in rows] == [False, True, True]
     assert smallest_feasible(rows) == 5
+
+
+def test_nmpc_figures_are_written(tmp_path):
+    from quadsim.cli.figures_nmpc import FIGURES
+
+    assert {"fig10", "fig11", "fig12"} <= set(FIGURES)
+    for name in ("fig10", "fig11"):
+        (path,) = FIGURES[name](tmp_path)
+        assert path.suffix == ".png" and path.stat().st_size > 20_000
