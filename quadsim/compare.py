@@ -5,6 +5,7 @@ Controller-agnostic analyses on plain arrays and Runs; the CLI wires controllers
 * :func:`open_loop`: one thrust sequence through several plants, and how far they drift apart;
 * :func:`excitation`: the standard open-loop thrust sequence (climb and yaw, then pitch, then roll);
 * :func:`prediction_error`: a controller's predicted trajectories against what the plant then did;
+* :func:`model_error`: the controllers' models fed the flown thrusts, against what the plant did;
 * :func:`attitude_sweep`: the course model's (and its hover linearization's) error against
   MuJoCo's own derivative, over tilt and yaw rate;
 * :func:`closed_loop_row`: the headline numbers of one closed-loop run, for the side-by-side table.
@@ -20,9 +21,10 @@ turning vehicle's attitude at second order in the tilt.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import casadi as ca
 import mujoco
 import numpy as np
 
@@ -59,11 +61,20 @@ def rotation_angle(angles_a: np.ndarray, angles_b: np.ndarray) -> np.ndarray:
     Free of wrapping and of Euler singularities: 2 asin(|Ra - Rb|_F / sqrt 8), accurate also
     for tiny angles (where acos of the trace loses half the digits).
     """
-    a = np.asarray(angles_a, dtype=float).reshape(-1, 3)
-    b = np.asarray(angles_b, dtype=float).reshape(-1, 3)
-    diff = [np.linalg.norm(S.euler_to_matrix(*p) - S.euler_to_matrix(*q)) for p, q in zip(a, b, strict=True)]
-    out = 2 * np.arcsin(np.clip(np.asarray(diff) / np.sqrt(8.0), 0.0, 1.0))
-    return out.reshape(np.shape(angles_a)[:-1])
+    diff = np.linalg.norm(_rotations(angles_a) - _rotations(angles_b), axis=(-2, -1))
+    return 2 * np.arcsin(np.clip(diff / np.sqrt(8.0), 0.0, 1.0))
+
+
+def _rotations(angles: np.ndarray) -> np.ndarray:
+    """R = Rx(alpha) Ry(beta) Rz(gamma) (..., 3, 3) of Euler angles (..., 3), vectorized."""
+    angles = np.asarray(angles, dtype=float)
+    ca_, cb, cg = np.cos(angles[..., 0]), np.cos(angles[..., 1]), np.cos(angles[..., 2])
+    sa, sb, sg = np.sin(angles[..., 0]), np.sin(angles[..., 1]), np.sin(angles[..., 2])
+    return np.stack([
+        np.stack([cb * cg, -cb * sg, sb], axis=-1),
+        np.stack([sa * sb * cg + ca_ * sg, -sa * sb * sg + ca_ * cg, -sa * cb], axis=-1),
+        np.stack([-ca_ * sb * cg + sa * sg, ca_ * sb * sg + sa * cg, ca_ * cb], axis=-1),
+    ], axis=-2)
 
 
 # ----------------------------------------------------------------------------------- open loop
@@ -342,6 +353,58 @@ def prediction_error(run: Run) -> PredictionError:
         flown, pred = run.x[k:k + n], np.asarray(pred)[:n]
         position[k, :n] = np.linalg.norm(pred[:, S.POS] - flown[:, S.POS], axis=1)
         attitude[k, :n] = rotation_angle(pred[:, S.ANGLES], flown[:, S.ANGLES])
+    return PredictionError(ts=run.ts, position=position, attitude=attitude)
+
+
+# Batched one-step model: states (n, 12) and thrusts (n, 4) -> next states (n, 12).
+StepModel = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def model_steps(quad: Quad, ts: float = 0.2) -> dict[str, StepModel]:
+    """The controllers' prediction models as batched one-step maps over ``ts`` [s].
+
+    * ``linear``: the hover linearization, zero-order hold (the merged linear MPCs' model);
+    * ``course``: one RK4 step of the course model (the NMPC's model, as in the report);
+    * ``rigid``: one RK4 step of the rigid model (what is left is RK4's error at Ts).
+    """
+    x_s, u_s = quad.trim()
+    ad, bd = c2d(*quad.linearize(x_s, u_s), ts)
+    xs, us = ca.SX.sym("x", S.NX), ca.SX.sym("u", S.NU)
+    models: dict[str, StepModel] = {"linear": lambda x, u: x_s + (x - x_s) @ ad.T + (u - u_s) @ bd.T}
+    for kinematics in ("course", "rigid"):
+        # A CasADi function called with n columns evaluates them all at once (numpy f: 0.5 ms a call).
+        f = ca.Function(kinematics, [xs, us], [rk4_step(xs, us, quad.params, ts, kinematics)])
+        models[kinematics] = lambda x, u, f=f: np.asarray(f(x.T, u.T)).T.reshape(np.shape(x))
+    return models
+
+
+def model_error(run: Run, step: StepModel, *, horizon: int = 40) -> PredictionError:
+    """A model's j-step predictions from each flown state with the flown thrusts, against the run.
+
+    Unlike :func:`prediction_error` there is no re-planning here: the model gets the thrusts
+    the plant really applied (``run.u_applied``), so what remains is the model's own error.
+
+    Args:
+        run: a flown run (K steps).
+        step: batched one-step model (see :func:`model_steps`).
+        horizon: prediction steps j = 0..horizon.
+
+    Raises:
+        ValueError: horizon < 1 or a run without steps.
+    """
+    steps = len(run.u_applied)
+    if horizon < 1 or steps == 0:
+        raise ValueError(f"need horizon >= 1 and a run with steps, got horizon {horizon} and {steps} steps")
+    position = np.full((steps, horizon + 1), np.nan)
+    attitude = np.full((steps, horizon + 1), np.nan)
+    position[:, 0] = attitude[:, 0] = 0.0
+    x = run.x[:steps].copy()  # row k: the prediction made at step k
+    for j in range(1, min(horizon, steps) + 1):
+        n = steps - j + 1
+        x = step(x[:n], run.u_applied[j - 1:j - 1 + n])
+        flown = run.x[j:j + n]
+        position[:n, j] = np.linalg.norm(x[:, S.POS] - flown[:, S.POS], axis=1)
+        attitude[:n, j] = rotation_angle(x[:, S.ANGLES], flown[:, S.ANGLES])
     return PredictionError(ts=run.ts, position=position, attitude=attitude)
 
 

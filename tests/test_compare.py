@@ -122,6 +122,11 @@ def test_wrap_and_rotation_angle():
     assert compare.rotation_angle(np.array([0, 0, 3.1]), np.array([0, 0, -3.1])) == pytest.approx(
         2 * np.pi - 6.2)
     assert compare.rotation_angle(np.array([1e-9, 0, 0]), np.zeros(3)) == pytest.approx(1e-9, rel=1e-6)
+    # Against the trace formula on the state module's own rotation matrices.
+    rng = np.random.default_rng(7)
+    a, b = rng.uniform(-1, 1, (20, 3)), rng.uniform(-1, 1, (20, 3))
+    trace = [np.trace(S.euler_to_matrix(*p).T @ S.euler_to_matrix(*q)) for p, q in zip(a, b, strict=True)]
+    np.testing.assert_allclose(compare.rotation_angle(a, b), np.arccos((np.array(trace) - 1) / 2), atol=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -201,6 +206,38 @@ def test_prediction_error_of_a_model_based_controller(path_run):
     assert 0 < err.trusted_steps() <= HORIZON
 
 
+def test_model_error_feeds_the_flown_thrusts_steps_ahead():
+    k = 5
+    run = Run(t=np.arange(k + 1) * 0.2, x=np.zeros((k + 1, S.NX)), ref=np.zeros((k + 1, 4)),
+              u=np.zeros((k, 4)), u_applied=np.arange(k)[:, None] * np.ones((1, 4)), diagnostics=[],
+              fine_t=np.zeros(1), fine_x=np.zeros((1, 12)))
+    seen = []
+
+    def drifting(x, u):  # moves 0.01 m along x per step and records which thrusts it was fed
+        seen.append(u[:, 0].tolist())
+        return x + 0.01 * np.eye(S.NX)[S.X]
+
+    err = compare.model_error(run, drifting, horizon=3)
+    np.testing.assert_allclose(err.median_position(), [0.0, 0.01, 0.02, 0.03])
+    # Step j of the prediction made at step k gets the thrust applied at step k + j - 1.
+    assert seen == [[0, 1, 2, 3, 4], [1, 2, 3, 4], [2, 3, 4]]
+    assert np.isnan(err.position[-1, 2:]).all()
+
+
+def test_models_fed_the_flown_thrusts_rank_as_expected(quad, path_run):
+    models = compare.model_steps(quad)
+    med = {name: compare.model_error(path_run, step).median_position() for name, step in models.items()}
+    # The rigid model differs from MuJoCo by RK4's error over one 0.2 s step only; the course model
+    # adds its kinematics, the hover linearization its small-angle error.
+    assert med["rigid"][1] < 1e-6
+    assert med["rigid"][40] < med["course"][40] < med["linear"][40]
+    # One step of the linear model is the hover ZOH model: check it against c2d by hand.
+    x_s, u_s = quad.trim()
+    ad, bd = c2d(*quad.linearize(x_s, u_s), 0.2)
+    x, u = path_run.x[:3], path_run.u_applied[:3]
+    np.testing.assert_allclose(models["linear"](x, u), (ad @ x.T + bd @ (u - u_s).T).T, atol=1e-12)
+
+
 def test_prediction_error_needs_predictions(path_run):
     bare = Run(t=path_run.t, x=path_run.x, ref=path_run.ref, u=path_run.u, u_applied=path_run.u_applied,
                diagnostics=[Diagnostics() for _ in path_run.diagnostics], fine_t=path_run.fine_t,
@@ -230,6 +267,9 @@ def test_cli_flies_the_matrix_and_writes_json_and_plots(monkeypatch, capsys, tmp
     assert [o["source"] for o in out["open_loop"]] == ["excitation", "linear path commands"]
     assert out["open_loop"][1]["plants"]["rigid"]["max_position_m"] <= 1e-4
     assert len(out["prediction"]) == 2 and out["prediction"][0]["at_step"]["1"]["median_position_m"] >= 0
+    # The models alone are measured on the physics plant's run only.
+    assert [(m["plant"], m["model"]) for m in out["model_error"]] == [
+        ("mujoco", "linear"), ("mujoco", "course"), ("mujoco", "rigid")]
     assert out["sweep"]["linear_breaks_at_rad"][0] == pytest.approx(0.11)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "attitude_sweep.png", "closed_loop_tracks.png", "open_loop_excitation.png",

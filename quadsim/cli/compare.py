@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadsim import compare
+from quadsim import state as S
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
 from quadsim.plants import PLANTS, Disturbance, make_plant
@@ -65,6 +66,13 @@ def run(args: argparse.Namespace) -> int:
     if args.horizon is not None and args.horizon < 1:
         raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
     result = _from_log(args) if args.log is not None else _fly(args)
+    result["predictions"] = _predictions(result["runs"])
+    # The models alone, fed the flown thrusts, on the runs whose plant is the physics (a log's
+    # run whatever its plant): what is left of the prediction error without re-planning.
+    physics = {k: r for k, r in result["runs"].items() if k[1] == "mujoco" or args.log is not None}
+    steps = compare.model_steps(Quad(args.model), ts=next(iter(physics.values())).ts) if physics else {}
+    result["models"] = {(c, p, name): compare.model_error(r, step) for (c, p), r in physics.items()
+                        for name, step in steps.items()}
     result["sweep"] = compare.attitude_sweep(args.model, ts=args.ts)
     plots = [] if args.no_plots else _plot_all(result, args.out)
     if args.json:
@@ -141,7 +149,11 @@ def _as_json(result: dict, plots: list[Path]) -> dict:
             for (c, p), r in result["runs"].items()
         ],
         "prediction": [
-            {"controller": c, "plant": p, **e.summary()} for (c, p), e in _predictions(result["runs"]).items()
+            {"controller": c, "plant": p, **e.summary()} for (c, p), e in result["predictions"].items()
+        ],
+        "model_error": [
+            {"controller": c, "plant": p, "model": m, **e.summary()}
+            for (c, p, m), e in result["models"].items()
         ],
         "sweep": result["sweep"].summary(),
         "plots": [str(p) for p in plots],
@@ -187,16 +199,16 @@ def _print(result: dict, plots: list[Path]) -> None:
             if r.reason and r.status.value != "complete":
                 print(f"{c} on {p}: {r.reason}")
 
-    errors = _predictions(result["runs"])
-    if errors:
-        print(f"Prediction error: median |predicted - flown position| [m], j steps ahead; trusted while "
-              f"<= {compare.PREDICTION_TOLERANCE:g} m")
-        rows = []
-        for (c, p), e in errors.items():
-            med = e.median_position()
-            rows.append((c, p, *(_f(med[j]) if j <= e.horizon else "-" for j in PREDICTION_STEPS),
-                         f"{e.trusted_steps() * e.ts:.1f} s"))
-        common.print_table(rows, ("controller", "plant", *(f"j={j}" for j in PREDICTION_STEPS), "trusted"))
+    if result["predictions"]:
+        print(f"Prediction error: median |predicted - flown position| [m] j steps ahead, the controller's "
+              f"own plan; trusted while <= {compare.PREDICTION_TOLERANCE:g} m")
+        common.print_table([(c, p, *_horizon_cells(e)) for (c, p), e in result["predictions"].items()],
+                           ("controller", "plant", *(f"j={j}" for j in PREDICTION_STEPS), "trusted"))
+        print()
+    if result["models"]:
+        print("Model error: the same, each model fed the thrusts the plant really applied (no re-planning)")
+        rows = [(f"{c} on {p}", m, *_horizon_cells(e)) for (c, p, m), e in result["models"].items()]
+        common.print_table(rows, ("run", "model", *(f"j={j}" for j in PREDICTION_STEPS), "trusted"))
         print()
 
     sw = result["sweep"]
@@ -216,6 +228,13 @@ def _print(result: dict, plots: list[Path]) -> None:
         print("\nplots: " + ", ".join(str(p) for p in plots))
 
 
+def _horizon_cells(e: compare.PredictionError) -> tuple[str, ...]:
+    med = e.median_position()
+    trusted = e.trusted_steps()
+    return (*(_f(med[j]) if j <= e.horizon else "-" for j in PREDICTION_STEPS),
+            f"{trusted * e.ts:.1f} s" + (" (all)" if trusted == e.horizon else ""))
+
+
 def _f(v: float | None, missing: str = "-") -> str:
     return missing if v is None or not np.isfinite(v) else f"{v:.4g}"
 
@@ -232,9 +251,8 @@ def _plot_all(result: dict, out: Path) -> list[Path]:
     for ol in result["open_loop"]:
         slug = ol.source.replace(" ", "_").replace(".", "_")
         paths.append(_plot_open_loop(ol, out / f"open_loop_{slug}.png"))
-    errors = _predictions(result["runs"])
-    if errors:
-        paths.append(_plot_predictions(errors, out / "prediction_error.png"))
+    if result["predictions"] or result["models"]:
+        paths.append(_plot_predictions(result["predictions"], result["models"], out / "prediction_error.png"))
     if result["runs"]:
         paths.append(_plot_tracks(result["runs"], out / "closed_loop_tracks.png"))
     paths.append(_plot_sweep(result["sweep"], out / "attitude_sweep.png"))
@@ -264,36 +282,43 @@ def _plot_open_loop(ol: compare.OpenLoop, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _plot_predictions(errors: dict, path: Path) -> Path:
-    fig = Figure(figsize=(9, 5), layout="constrained")
-    ax = fig.subplots()
-    for (c, p), e in errors.items():
-        t_ahead = np.arange(e.horizon + 1) * e.ts
-        ax.semilogy(t_ahead[1:], e.median_position()[1:], label=f"{c} on {p}")
-    ax.axhline(compare.PREDICTION_TOLERANCE, color="0.5", ls=":", lw=1)
-    ax.set_xlabel("time ahead in the prediction [s]")
-    ax.set_ylabel("median |predicted - flown position| [m]")
-    ax.set_title("How far ahead each controller's model can be trusted")
-    ax.legend(fontsize=8)
+def _plot_predictions(plans: dict, models: dict, path: Path) -> Path:
+    fig = Figure(figsize=(12, 4.8), layout="constrained")
+    ax_plan, ax_model = fig.subplots(1, 2, sharey=True)
+    for (c, p), e in plans.items():
+        ax_plan.semilogy(np.arange(1, e.horizon + 1) * e.ts, e.median_position()[1:], label=f"{c} on {p}")
+    runs = list(dict.fromkeys((c, p) for c, p, _ in models))
+    styles = ("-", "--", ":", "-.")
+    for (c, p, m), e in models.items():
+        ax_model.semilogy(np.arange(1, e.horizon + 1) * e.ts, e.median_position()[1:],
+                          color={"linear": "C0", "course": "C1", "rigid": "C2"}.get(m, "C3"),
+                          ls=styles[runs.index((c, p)) % len(styles)], label=f"{m} model, {c} on {p}")
+    for ax in (ax_plan, ax_model):
+        ax.axhline(compare.PREDICTION_TOLERANCE, color="0.5", ls=":", lw=1)
+        ax.set_xlabel("time ahead [s]")
+        ax.legend(fontsize=7)
+    ax_plan.set_ylabel("median |predicted - flown position| [m]")
+    ax_plan.set_title("the controllers' own plans (model + re-planning)", fontsize=10)
+    ax_model.set_title("the models fed the flown thrusts (model alone)", fontsize=10)
     return _save(fig, path)
 
 
 def _plot_tracks(runs: dict, path: Path) -> Path:
     controllers = list(dict.fromkeys(c for c, _ in runs))
-    fig = Figure(figsize=(4.5 * len(controllers), 4), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(controllers), sharey=True))
+    fig = Figure(figsize=(9, 0.4 + 2.6 * len(controllers)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(controllers), 1, sharex=True))
     for ax, c in zip(axes, controllers, strict=True):
         path_xy = next(r.path_xy for (cc, _), r in runs.items() if cc == c)
         if path_xy is not None:
             ax.plot(*np.asarray(path_xy).T, color="0.6", lw=3, label="path")
         for (cc, p), r in runs.items():
             if cc == c:
-                ax.plot(r.fine_x[:, 9], r.fine_x[:, 10], lw=1, label=p)
-        ax.set_title(c)
+                ax.plot(r.fine_x[:, S.X], r.fine_x[:, S.Y], lw=1, label=p)
+        ax.set_title(c, fontsize=10)
         ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-    axes[0].set_ylabel("y [m]")
-    axes[0].legend(fontsize=8)
+        ax.set_ylabel("y [m]")
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    axes[-1].set_xlabel("x [m]")
     return _save(fig, path)
 
 
