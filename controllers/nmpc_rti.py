@@ -15,8 +15,12 @@ stage-wise (the gap x_{k+1} = A x_k + B u_k + b, then the stage's own constraint
 N+1 entries, and ``inf`` about 1e4 (it turns the states' infinite bounds into real ones and
 stalls on 1e8). Its interface returns no statistics when called inside a function, so success
 is judged by the KKT residuals of the returned primal-dual point instead, which is what
-matters anyway. The interface hands hpipm the primal guess (``warm_start=1``); dual guesses
-are passed too but hpipm's interior point restarts its multipliers.
+matters anyway.
+
+Warm start: the previous primal-dual solution shifted by one stage is the linearization point
+and the QP's initial guess. The interface hands hpipm only the primal part (``warm_start=1``,
+about 3 interior-point iterations per step); the shifted multipliers are passed but not used
+by it (``warm_start=2`` then starts from zero multipliers: measured 4x slower, with failures).
 """
 
 from __future__ import annotations
