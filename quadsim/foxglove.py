@@ -11,6 +11,8 @@ centre of mass). Times are simulation times in nanoseconds.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -100,23 +102,37 @@ def _color(rgba) -> dict:
 _IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
 
 
-def body_pose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position (3,) [m] and orientation quaternion (w, x, y, z) of a 12-state; non-finite -> identity."""
-    if not np.all(np.isfinite(x[S.POS])) or not np.all(np.isfinite(x[S.ANGLES])):
-        return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
-    return np.asarray(x[S.POS], dtype=float), S.matrix_to_quat(S.euler_to_matrix(*x[S.ANGLES]))
+def euler_to_quat(alpha: float, beta: float, gamma: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) of R = Rx(alpha) Ry(beta) Rz(gamma): the product qx * qy * qz.
+
+    Scalar math instead of going through the matrix: this runs for every logged physics sample.
+    """
+    ca, sa = math.cos(alpha / 2), math.sin(alpha / 2)
+    cb, sb = math.cos(beta / 2), math.sin(beta / 2)
+    cg, sg = math.cos(gamma / 2), math.sin(gamma / 2)
+    # qx * qy = (ca cb, sa cb, ca sb, sa sb); then times qz = (cg, 0, 0, sg).
+    w, x, y, z = ca * cb, sa * cb, ca * sb, sa * sb
+    return (w * cg - z * sg, x * cg + y * sg, y * cg - x * sg, z * cg + w * sg)
 
 
-def frame_transform(ns: int, x: np.ndarray) -> dict:
-    """foxglove.FrameTransform world -> quad of the 12-state x at time ns."""
-    p, q = body_pose(x)
+def body_pose(x: np.ndarray) -> tuple[list[float], tuple[float, float, float, float]]:
+    """Position [m] and orientation quaternion (w, x, y, z) of a 12-state; non-finite -> identity."""
+    values = [float(v) for v in x]
+    if not all(math.isfinite(v) for v in values[S.ANGLES] + values[S.POS]):
+        return [0.0, 0.0, 0.0], (1.0, 0.0, 0.0, 0.0)
+    return values[S.POS], euler_to_quat(*values[S.ANGLES])
+
+
+def frame_transform(ns: int, pose) -> dict:
+    """foxglove.FrameTransform world -> quad of a :func:`body_pose` at time ns."""
+    p, q = pose
     return {"timestamp": stamp(ns), "parent_frame_id": WORLD_FRAME, "child_frame_id": BODY_FRAME,
             "translation": _vec3(p), "rotation": _quat_wxyz(q)}
 
 
-def pose_in_frame(ns: int, x: np.ndarray) -> dict:
-    """foxglove.PoseInFrame of the body in the world frame."""
-    p, q = body_pose(x)
+def pose_in_frame(ns: int, pose) -> dict:
+    """foxglove.PoseInFrame of a :func:`body_pose` in the world frame."""
+    p, q = pose
     return {"timestamp": stamp(ns), "frame_id": WORLD_FRAME,
             "pose": {"position": _vec3(p), "orientation": _quat_wxyz(q)}}
 
@@ -132,7 +148,8 @@ def _entity(ns: int, entity_id: str, *, frame: str = WORLD_FRAME, frame_locked: 
 
 def line_strip(points: np.ndarray, rgba, thickness: float) -> dict:
     """foxglove.LinePrimitive through points (n, 3) [m], thickness in pixels."""
-    pts = [_vec3(p) for p in np.asarray(points, dtype=float) if np.all(np.isfinite(p))]
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = [{"x": x, "y": y, "z": z} for x, y, z in points[np.all(np.isfinite(points), axis=1)].tolist()]
     return {"type": LINE_STRIP, "pose": _IDENTITY, "thickness": float(thickness), "scale_invariant": True,
             "points": pts, "color": _color(rgba), "colors": [], "indices": []}
 

@@ -256,8 +256,9 @@ class McapSink:
         source = "physics" if k is None else "control"
         self._write("/quad/state", ns, {"t": float(t), "k": k, "source": source, "x": _floats(x)})
         if k is None:  # the 3-D view moves at the physics rate
-            self._write("/tf", ns, foxglove.frame_transform(ns, x))
-            self._write("/quad/pose", ns, foxglove.pose_in_frame(ns, x))
+            pose = foxglove.body_pose(x)
+            self._write("/tf", ns, foxglove.frame_transform(ns, pose))
+            self._write("/quad/pose", ns, foxglove.pose_in_frame(ns, pose))
 
     def _reference(self, t: float, k: int, r: np.ndarray) -> None:
         self._write("/reference", _ns(t), {"t": float(t), "k": k, "r": _floats(r)})

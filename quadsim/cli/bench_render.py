@@ -1,0 +1,101 @@
+"""Benchmarks of logging and rendering (``quadsim bench render log``).
+
+Both fly the course's 40 s letters path on the MuJoCo plant with the linear MPC (the product's
+default flight). ``render`` renders it at the default video settings and reports frames per
+second and the ratio to real time (> 1: faster than real time), plus a short HD sample;
+``log`` measures what the MCAP sink adds to a flight (wall time per control step) and the
+log's size, and how long ``read_run`` takes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from quadsim.cli import common
+from quadsim.log import McapSink, read_run
+from quadsim.plants import make_plant
+from quadsim.quad import Quad
+from quadsim.references import LettersPath
+from quadsim.runner import simulate
+
+TF = 40.0
+HD_SECONDS = 2.0  # an HD sample this long: a full HD render on a CPU takes minutes
+
+
+def _flight(sinks=(), repeats: int = 1) -> tuple[float, object]:
+    """Fly the 40 s path (best wall time of `repeats`); returns (seconds, run)."""
+    best, run = float("inf"), None
+    for _ in range(repeats):
+        plant = make_plant("mujoco")
+        controller = common.build_controller("linear", Quad(), argparse.Namespace(ts=0.2, horizon=None))
+        reference = LettersPath(tf=TF)
+        info = {"controller": {"name": "linear", **controller.config()}, "plant": plant.name,
+                "disturbance": {"bias": 0.0, "payload": 0.0}, "reference": reference.config()}
+        start = time.perf_counter()
+        run = simulate(plant, controller, reference, ts=0.2, duration=TF, info=info, sinks=list(sinks))
+        best = min(best, time.perf_counter() - start)
+    return best, run
+
+
+def bench_log(_args: argparse.Namespace) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        plain, run = _flight(repeats=2)
+        path = Path(tmp) / "bench.mcap"
+        logged = min(_flight([McapSink(path)])[0] for _ in range(2))
+        steps = len(run.u)
+        start = time.perf_counter()
+        back = read_run(path)
+        read_s = time.perf_counter() - start
+        rows.append({
+            "flight_s": TF, "steps": steps, "sim_wall_s": round(plain, 3), "sim+log_wall_s": round(logged, 3),
+            "log_ms_per_step": round((logged - plain) / steps * 1e3, 3),
+            "log_kB": round(path.stat().st_size / 1024, 1), "read_run_s": round(read_s, 3),
+            "messages_per_step": None if not len(back.u) else round(_messages(path) / steps, 1),
+        })
+    return rows
+
+
+def _messages(path: Path) -> int:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return make_reader(f).get_summary().statistics.message_count
+
+
+def bench_render(_args: argparse.Namespace) -> list[dict]:
+    from quadsim.render import VideoSettings, render_run
+
+    _, run = _flight()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, settings, clip in (
+            ("default", VideoSettings(), None),
+            ("hd", VideoSettings(width=1920, height=1080, quality="high"), HD_SECONDS),
+        ):
+            part = run if clip is None else _clip(run, clip)
+            result = render_run(part, Path(tmp) / f"{label}.mp4", settings=settings, progress=False)
+            rows.append({
+                "settings": f"{label} {settings.width}x{settings.height}@{settings.fps:g} {settings.quality}",
+                "video_s": round(result.video_seconds, 2), "frames": result.frames,
+                "wall_s": round(result.seconds, 2), "frames_per_s": round(result.frames / result.seconds, 1),
+                "x_real_time": round(result.realtime_factor, 2), "backend": result.backend,
+            })
+    return rows
+
+
+def _clip(run, seconds: float):
+    """The first `seconds` of a run (for the short HD sample)."""
+    import dataclasses
+
+    k = round(seconds / run.ts)
+    keep = run.fine_t <= run.t[k] + 1e-9
+    return dataclasses.replace(run, t=run.t[: k + 1], x=run.x[: k + 1], ref=run.ref[: k + 1], u=run.u[:k],
+                               u_applied=run.u_applied[:k], diagnostics=run.diagnostics[:k],
+                               fine_t=run.fine_t[keep], fine_x=run.fine_x[keep])
+
+
+BENCHMARKS = {"render": bench_render, "log": bench_log}
