@@ -57,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
     reference, x0 = common.build_reference(args)
     quad = Quad(args.model)  # the controller's model: nominal, it knows no disturbance
     controller = common.build_controller(args.controller, quad, args)
+    check_start = getattr(controller, "check_start", None)
+    if check_start is not None:  # a start the controller cannot fly from is a user error (exit 2)
+        check_start(x0, reference(0.0))
     duration = args.duration or (args.tf + 5.0 if args.reference == "mpc" else 10.0)
     info = {
         "controller": {"name": args.controller, **controller.config()},
