@@ -301,3 +301,17 @@ def test_files_that_are_not_quadsim_logs_get_a_clear_error(tmp_path):
         read_run(other)
     with pytest.raises(LogError, match="not found"):
         read_run(tmp_path / "missing.mcap")
+
+
+def test_the_foxglove_layout_shows_only_topics_the_logs_have():
+    import re
+
+    layout = json.loads((Path(__file__).parent.parent / "foxglove" / "quadsim-layout.json").read_text())
+    text = json.dumps(layout)
+    used = set(re.findall(r'"(/[a-z_/]+)(?=[{.\[]|")', text)) - {"/move_base_simple/goal", "/clicked_point",
+                                                                   "/initialpose"}
+    assert used and used <= set(TOPICS), used - set(TOPICS)
+    panel = layout["configById"]["3D!quadsim"]
+    assert {"/quad/model", "/reference/path", "/mpc/prediction"} <= set(panel["topics"])
+    plots = [c for k, c in layout["configById"].items() if k.startswith("Plot!")]
+    assert len(plots) == 3 and all(c["paths"] for c in plots)
