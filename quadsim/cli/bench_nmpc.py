@@ -1,8 +1,8 @@
-"""``quadsim bench nmpc``: NMPC solve time per control step, ours against do-mpc, in one run.
+"""``quadsim bench nmpc nmpc-step``: NMPC solve time per step, ours against do-mpc, in one run.
 
-Every controller flies the same problem: the letters path (45 s, 225 steps) on the MuJoCo
-plant, with the same prediction model (RK4 of the course f over Ts = 0.2 s), horizon N = 40,
-cost and thrust bounds. The time per step is the wall time of the controller's optimization
+Every controller flies the same problem on the MuJoCo plant: the letters path (45 s, 225
+steps; ``nmpc``) or a step from rest to (1, 1, 1) m (10 s; ``nmpc-step``), with the same
+prediction model (RK4 of the course f over Ts = 0.2 s), horizon N = 40, cost and thrust bounds. The time per step is the wall time of the controller's optimization
 (everything the controller does to turn a measured state into thrusts). One-time costs
 (building the solver, compiling) are reported in their own columns, never in the per-step
 numbers. Run with one BLAS thread (``quadsim bench`` pins it) on an otherwise idle machine;
@@ -31,10 +31,11 @@ from controllers.nmpc import NmpcSettings, NonlinearMPC
 from controllers.nmpc_model import Weights, discrete_model, reference_selector, stage_cost_diagonal
 from quadsim.plants import make_plant
 from quadsim.quad import Quad
-from quadsim.references import LettersPath
+from quadsim.references import ConstantReference, LettersPath
 from quadsim.runner import Command, Diagnostics, Run, WallClock, simulate
 
-DURATION = 45.0
+PATH_DURATION = 45.0
+STEP_DURATION = 10.0
 
 
 class DoMpcController:
@@ -111,8 +112,8 @@ class DoMpcController:
         return {"kind": "do-mpc", "horizon": self._horizon}
 
 
-def _fly(controller) -> Run:
-    return simulate(make_plant("mujoco"), controller, LettersPath(), duration=DURATION)
+def _fly(controller, reference, duration: float) -> Run:
+    return simulate(make_plant("mujoco"), controller, reference, duration=duration)
 
 
 def _row(label: str, run: Run, *, build_s: float, compile_s: float) -> dict:
@@ -131,42 +132,58 @@ def _row(label: str, run: Run, *, build_s: float, compile_s: float) -> dict:
     }
 
 
-def bench_nmpc(args: argparse.Namespace) -> list[dict]:
-    """Fast path (no compiler, and compiled), ipopt baseline and do-mpc on the letters path."""
-    quad = Quad()
-    rows = []
-    fast = NonlinearMPC(quad)
-    rows.append(_row("nmpc fast (rti+hpipm)", _fly(fast), build_s=fast.build_s, compile_s=0.0))
-
-    # Compile into an empty cache so that the compile time is measured, then load from it.
+def _compiled_nmpc(quad: Quad) -> tuple[NonlinearMPC, float]:
+    """The fast NMPC with its model compiled into an empty cache (so the compile is timed),
+    then built again from that cache; returns the cached one and the compile time [s]."""
     previous = os.environ.get("QUADSIM_CACHE")
     with tempfile.TemporaryDirectory() as cache:
         os.environ["QUADSIM_CACHE"] = cache
         try:
-            compiled_cold = NonlinearMPC(quad, NmpcSettings(compile_model=True))
-            compiled = NonlinearMPC(quad, NmpcSettings(compile_model=True))
+            cold = NonlinearMPC(quad, NmpcSettings(compile_model=True))
+            cached = NonlinearMPC(quad, NmpcSettings(compile_model=True))
         finally:
             if previous is None:
                 os.environ.pop("QUADSIM_CACHE")
             else:
                 os.environ["QUADSIM_CACHE"] = previous
-    rows.append(_row("nmpc fast, model compiled (gcc -O2)", _fly(compiled), build_s=compiled.build_s,
-                     compile_s=compiled_cold.compile_s))
+    return cached, cold.compile_s
 
+
+def _compare(reference, duration: float) -> list[dict]:
+    """Fast path (no compiler, and compiled), ipopt baseline and do-mpc on one reference."""
+    quad = Quad()
+    rows = []
+    fast = NonlinearMPC(quad)
+    rows.append(_row("nmpc fast (rti+hpipm)", _fly(fast, reference, duration), build_s=fast.build_s,
+                     compile_s=0.0))
+    compiled, compile_s = _compiled_nmpc(quad)
+    rows.append(_row("nmpc fast, model compiled (gcc -O2)", _fly(compiled, reference, duration),
+                     build_s=compiled.build_s, compile_s=compile_s))
     ipopt = NonlinearMPC(quad, NmpcSettings(solver="ipopt"))
-    rows.append(_row("nmpc ipopt (Opti, tol 1e-3)", _fly(ipopt), build_s=ipopt.build_s, compile_s=0.0))
-
+    rows.append(_row("nmpc ipopt (Opti, tol 1e-3)", _fly(ipopt, reference, duration), build_s=ipopt.build_s,
+                     compile_s=0.0))
     try:
         do_mpc = DoMpcController(quad)
     except ImportError:
-        rows.append({"controller": "do-mpc: not installed (pip install -e '.[bench]')"} | {k: None for k in rows[0] if k != "controller"})
+        missing = {k: None for k in rows[0] if k != "controller"}
+        rows.append({"controller": "do-mpc: not installed (pip install -e '.[bench]')", **missing})
     else:
-        rows.append(_row("do-mpc (ipopt, tol 1e-3)", _fly(do_mpc), build_s=do_mpc.build_s, compile_s=0.0))
-
-    reference = rows[-1]["median_ms"]
+        rows.append(_row("do-mpc (ipopt, tol 1e-3)", _fly(do_mpc, reference, duration),
+                         build_s=do_mpc.build_s, compile_s=0.0))
+    do_mpc_ms = rows[-1]["median_ms"]
     for row in rows:
-        row["do_mpc_over_this"] = reference / row["median_ms"] if reference and row["median_ms"] else None
+        row["do_mpc_over_this"] = do_mpc_ms / row["median_ms"] if do_mpc_ms and row["median_ms"] else None
     return rows
 
 
-BENCHMARKS = {"nmpc": bench_nmpc}
+def bench_nmpc_path(args: argparse.Namespace) -> list[dict]:
+    """The letters path, 45 s (225 steps)."""
+    return _compare(LettersPath(), PATH_DURATION)
+
+
+def bench_nmpc_step(args: argparse.Namespace) -> list[dict]:
+    """A simple reference: from rest at the origin to (1, 1, 1) m, 10 s (50 steps)."""
+    return _compare(ConstantReference((1.0, 1.0, 1.0, 0.0), name="step"), STEP_DURATION)
+
+
+BENCHMARKS = {"nmpc": bench_nmpc_path, "nmpc-step": bench_nmpc_step}
