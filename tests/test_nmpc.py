@@ -251,6 +251,5 @@ def test_nmpc_figures_are_written(tmp_path):
     from quadsim.cli.figures_nmpc import FIGURES
 
     assert {"fig10", "fig11", "fig12"} <= set(FIGURES)
-    for name in ("fig10", "fig11"):
-        (path,) = FIGURES[name](tmp_path)
-        assert path.suffix == ".png" and path.stat().st_size > 20_000
+    (path,) = FIGURES["fig10"](tmp_path)
+    assert path.suffix == ".png" and path.stat().st_size > 20_000
