@@ -96,6 +96,8 @@ def add_video_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--width", type=int, default=None, help=f"frame width [px] (default {default.width})")
     group.add_argument("--height", type=int, default=None, help=f"frame height [px] (default {default.height})")
     group.add_argument("--fps", type=positive_float, default=default.fps, help="video frame rate [1/s]")
+    group.add_argument("--crf", type=int, default=default.crf,
+                       help=f"H.264 quality: lower is better and bigger (default {default.crf})")
     group.add_argument("--hd", action="store_true",
                        help="1920x1080 with shadows, reflections and anti-aliasing (slower than real time on a CPU)")
 
@@ -108,7 +110,7 @@ def video_settings(args: argparse.Namespace):
     width = args.width or (1920 if args.hd else default.width)
     height = args.height or (1080 if args.hd else default.height)
     return VideoSettings(width=width, height=height, fps=args.fps, camera=args.camera,
-                         quality="high" if args.hd else "fast")
+                         quality="high" if args.hd else "fast", crf=args.crf)
 
 
 class ProgressSink:
