@@ -13,6 +13,7 @@ from quadsim import compare
 from quadsim import state as S
 from quadsim.cli import common
 from quadsim.cli import main as cli_main
+from quadsim.log import McapSink
 from quadsim.plants import MujocoPlant
 from quadsim.quad import Quad, c2d
 from quadsim.references import LettersPath
@@ -253,11 +254,16 @@ def test_closed_loop_row_counts_clipped_thrusts(path_run, params):
     assert row["path_rmse_m"] == path_run.summary()["path_rmse_m"] and row["status"] == "complete"
 
 
-def test_cli_flies_the_matrix_and_writes_json_and_plots(monkeypatch, capsys, tmp_path):
-    monkeypatch.setattr(common, "build_controller", lambda name, quad, args: _LQR(quad, ts=args.ts))
+@pytest.fixture
+def coarse_sweep(monkeypatch):
+    """The CLI's sweep on a coarse grid (the default one takes seconds)."""
     coarse = functools.partial(compare.attitude_sweep, angles=np.array([0.0, 0.035, 0.11, 0.2]),
                                yaw_rates=np.array([0.0, 1.0]))
     monkeypatch.setattr(compare, "attitude_sweep", coarse)
+
+
+def test_cli_flies_the_matrix_and_writes_json_and_plots(monkeypatch, capsys, tmp_path, coarse_sweep):
+    monkeypatch.setattr(common, "build_controller", lambda name, quad, args: _LQR(quad, ts=args.ts))
     code = cli_main(["compare", "--controllers", "linear", "--plants", "mujoco", "rigid", "--duration", "2",
                      "--json", "--out", str(tmp_path)])
     assert code == 0
@@ -281,3 +287,30 @@ def test_cli_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
     assert "nothing is flown" in capsys.readouterr().err
     assert cli_main(["compare", "--horizon", "0", "--skip-closed-loop"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_cli_compares_a_log_alone(capsys, tmp_path, mj_model, quad, coarse_sweep):
+    reference = LettersPath()
+    info = {"controller": {"name": "lqr"}, "plant": "mujoco", "reference": reference.config()}
+    path = tmp_path / "lqr.mcap"
+    flown = simulate(MujocoPlant(mj_model), _LQR(quad), reference, duration=3.0, info=info,
+                     sinks=[McapSink(path)])
+    assert cli_main(["compare", str(path), "--json", "--no-plots"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    [ol] = out["open_loop"]
+    assert ol["source"] == "log lqr.mcap" and ol["duration_s"] == pytest.approx(3.0)
+    # The log's own flight is the MuJoCo replay, bit for bit; rigid agrees to integration accuracy.
+    assert ol["plants"]["log"]["max_position_m"] == 0.0
+    assert ol["plants"]["rigid"]["max_position_m"] <= 1e-6
+    [row] = out["closed_loop"]
+    assert (row["controller"], row["plant"]) == ("lqr", "mujoco")
+    assert row["path_rmse_m"] == pytest.approx(flown.summary()["path_rmse_m"])
+    assert out["prediction"][0]["horizon_steps"] == HORIZON and len(out["model_error"]) == 3
+
+
+def test_cli_rejects_a_file_that_is_not_a_log(capsys, tmp_path):
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("not a log")
+    assert cli_main(["compare", str(bad), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quadsim: error:") and err.count("\n") == 1

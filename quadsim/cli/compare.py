@@ -10,9 +10,11 @@ predictions and its summary, and the sweep; nothing is flown.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -20,6 +22,8 @@ from quadsim import compare
 from quadsim import state as S
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
+from quadsim.log import read_log
+from quadsim.params import load_model
 from quadsim.plants import PLANTS, Disturbance, make_plant
 from quadsim.quad import Quad
 from quadsim.references import LettersPath
@@ -65,15 +69,16 @@ def run(args: argparse.Namespace) -> int:
                            "and --skip-closed-loop")
     if args.horizon is not None and args.horizon < 1:
         raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
-    result = _from_log(args) if args.log is not None else _fly(args)
+    result = _from_log(args) if args.log is not None else _fly(args, load_model(args.model))
+    model = result["model"]
     result["predictions"] = _predictions(result["runs"])
     # The models alone, fed the flown thrusts, on the runs whose plant is the physics (a log's
     # run whatever its plant): what is left of the prediction error without re-planning.
     physics = {k: r for k, r in result["runs"].items() if k[1] == "mujoco" or args.log is not None}
-    steps = compare.model_steps(Quad(args.model), ts=next(iter(physics.values())).ts) if physics else {}
+    steps = compare.model_steps(Quad(model), ts=next(iter(physics.values())).ts) if physics else {}
     result["models"] = {(c, p, name): compare.model_error(r, step) for (c, p), r in physics.items()
                         for name, step in steps.items()}
-    result["sweep"] = compare.attitude_sweep(args.model, ts=args.ts)
+    result["sweep"] = compare.attitude_sweep(model, ts=args.ts)
     plots = [] if args.no_plots else _plot_all(result, args.out)
     if args.json:
         common.print_json(_as_json(result, plots))
@@ -83,27 +88,33 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _from_log(args: argparse.Namespace) -> dict:
-    try:
-        from quadsim.log import read_run
-    except ModuleNotFoundError as exc:
-        if exc.name != "quadsim.log":
-            raise
-        raise QuadsimError("reading logs needs quadsim.log, which this version lacks") from None
-    flown = read_run(args.log)
+    log = read_log(args.log)
+    flown = log.run
     if len(flown.u_applied) == 0:
         raise QuadsimError(f"log {args.log} holds no control step; fly a longer run")
-    payload = float((flown.info.get("disturbance") or {}).get("payload") or 0.0)
+    # The vehicle the log was flown with (its attached MJCF), unless --model says otherwise.
+    if args.model is None and log.model_xml:
+        model = mujoco.MjModel.from_xml_string(log.model_xml)
+    else:
+        model = load_model(args.model)
+    payload = float(log.disturbance.get("payload") or 0.0)
     label = (flown.info.get("controller") or {}).get("name", "logged"), str(flown.info.get("plant", "?"))
-    ol = compare.open_loop(flown.u_applied, ts=flown.ts, x0=flown.x[0], model=args.model, payload=payload,
+    ol = compare.open_loop(flown.u_applied, ts=flown.ts, x0=flown.x[0], model=model, payload=payload,
                            source=f"log {Path(args.log).name}")
-    return {"open_loop": [ol], "runs": {label: flown}, "params": Quad(args.model).params}
+    # The flight as logged, beside the replays: zero against the plant it was flown on shows
+    # that the replay reproduces the log.
+    at = np.clip(np.searchsorted(flown.fine_t, ol.t - 1e-6), 0, len(flown.fine_t) - 1)
+    if np.all(np.abs(flown.fine_t[at] - ol.t) < 1e-6):
+        ol = dataclasses.replace(ol, states={**ol.states, "log": flown.fine_x[at]})
+    return {"open_loop": [ol], "runs": {label: flown}, "params": Quad(model).params, "model": model,
+            "from_log": True}
 
 
-def _fly(args: argparse.Namespace) -> dict:
-    quad = Quad(args.model)  # the controllers' model: nominal, it knows no disturbance
+def _fly(args: argparse.Namespace, model: mujoco.MjModel) -> dict:
+    quad = Quad(model)  # the controllers' model: nominal, it knows no disturbance
     out: dict = {"open_loop": [compare.open_loop(compare.excitation(quad, ts=args.ts), ts=args.ts,
-                                                  model=args.model, source="excitation")],
-                 "runs": {}, "params": quad.params}
+                                                  model=model, source="excitation")],
+                 "runs": {}, "params": quad.params, "model": model}
     if args.skip_closed_loop:
         return out
     if args.payload < 0:
@@ -115,7 +126,7 @@ def _fly(args: argparse.Namespace) -> dict:
         controller = common.build_controller(name, quad, args)
         for plant_name in args.plants or PLANTS:
             print(f"compare: flying {name} on {plant_name} for {duration:g} s", file=sys.stderr)
-            plant = make_plant(plant_name, model=args.model, disturbance=disturbance)
+            plant = make_plant(plant_name, model=model, disturbance=disturbance)
             info = {"controller": {"name": name}, "plant": plant_name}
             out["runs"][name, plant_name] = simulate(plant, controller, reference, ts=args.ts,
                                                      duration=duration, info=info)
@@ -125,7 +136,7 @@ def _fly(args: argparse.Namespace) -> dict:
     if mujoco_runs:
         name, flown = mujoco_runs[0]
         out["open_loop"].append(compare.open_loop(
-            flown.u_applied, ts=args.ts, x0=flown.x[0], model=args.model, payload=args.payload,
+            flown.u_applied, ts=args.ts, x0=flown.x[0], model=model, payload=args.payload,
             source=f"{name} path commands"))
     return out
 
@@ -177,9 +188,13 @@ def _print(result: dict, plots: list[Path]) -> None:
         if s["stopped"]:
             print(f"stopped early: {s['stopped']}")
         print()
-    print("rigid and mujoco integrate the same rigid body (differences are integration error); the course\n"
-          "model (analytic) integrates theta_dot = omega instead of the Euler-rate map: once yawed its roll\n"
-          "and pitch responses are rotated into each other, and it drifts.\n")
+    print("rigid and mujoco integrate the same rigid body: what differs is integration error. The course\n"
+          "model (analytic) integrates theta_dot = omega instead of the Euler-rate map: a rotation while\n"
+          "yawed acts on the wrong axes (by the yaw angle), and while pitched it misses the 1/cos(beta) and\n"
+          "sin(beta) terms; open loop nothing corrects the attitude error, and the thrust tilt drifts apart.")
+    if any("log" in ol.states for ol in result["open_loop"]):
+        print("log: the flight as recorded; 0 against the plant it was flown on: the replay reproduces it.")
+    print()
 
     params = result["params"]
     if result["runs"]:
@@ -190,7 +205,8 @@ def _print(result: dict, plots: list[Path]) -> None:
                          f"{row['u_min']:.3f}..{row['u_max']:.3f}" if row["u_min"] is not None else "-",
                          row["tilt_violations"], row["thrust_violations"], row["fallbacks"],
                          _f(row["solve_ms_median"]), _f(row["solve_ms_p99"])))
-        print("Closed loop along the letters path")
+        print("Closed loop: the logged run" if result.get("from_log") else
+              "Closed loop along the letters path")
         common.print_table(rows, ("controller", "plant", "status", "rmse [m]", "max tilt [rad]", "thrust",
                                   f"tilt > {TILT_LIMIT}", "thrust clipped", "fallbacks", "solve ms med",
                                   "p99"))
