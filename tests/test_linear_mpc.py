@@ -283,3 +283,35 @@ def test_merged_controller_flies_the_letters_path(quad, mj_model, plant_name):
 def test_merged_controller_flies_the_letters_path_on_the_rigid_plant(quad, mj_model):
     run = simulate(make_plant("rigid", model=mj_model), MergedLinearMPC(quad), LettersPath(), duration=50.0)
     assert run.status is RunStatus.COMPLETE and run.summary()["final_position_error_m"] <= 0.05
+
+
+# ---- command line -----------------------------------------------------------------------------
+
+def test_fly_refuses_an_unreachable_step_with_one_line(capsys):
+    from quadsim.cli import main
+
+    code = main(["fly", "--reference", "step", "--start", "0", "0", "1", "0", "--target", "30", "0", "1", "0",
+                 "--no-video"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "outside the MPC's feasible set" in err[0]
+
+
+def test_fly_hover_reports_json(capsys, tmp_path):
+    import json
+
+    from quadsim.cli import main
+
+    code = main(["fly", "--reference", "hover", "--target", "0.5", "0", "1", "0", "--start", "0", "0", "1", "0",
+                 "--duration", "8", "--json", "--no-video", "--log", str(tmp_path / "hover.mcap")])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["status"] == "complete"
+    assert summary["final_position_error_m"] < 0.05
+
+
+@pytest.mark.slow
+def test_linear_figures_are_written(tmp_path):
+    from quadsim.cli.figures_linear import FIGURES
+
+    for make in FIGURES.values():
+        for path in make(tmp_path):
+            assert path.stat().st_size > 10_000
