@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -43,11 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controllers", nargs="+", choices=tuple(common.CONTROLLERS), default=None,
                    help="controllers to fly (default: all)")
     p.add_argument("--plants", nargs="+", choices=PLANTS, default=None,
-                   help="plants to fly them on (default: all)")
+                   help="plants to fly them on: mujoco, analytic (the course model), rigid (default: all)")
     p.add_argument("--duration", type=common.positive_float, default=None,
                    help="seconds of each closed-loop flight (default: the path's Tf)")
     p.add_argument("--tf", type=common.positive_float, default=40.0, help="path duration Tf [s]")
-    p.add_argument("--ts", type=common.positive_float, default=0.2, help="control period [s]")
+    p.add_argument("--ts", type=common.positive_float, default=0.2,
+                   help="control period [s], a multiple of MuJoCo's 5 ms step")
     p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
     p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
     p.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
@@ -64,9 +66,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.log is not None and (args.controllers or args.plants or args.skip_closed_loop or args.duration):
-        raise QuadsimError("with a LOG nothing is flown: drop --controllers, --plants, --duration "
-                           "and --skip-closed-loop")
+    flight_options = (args.controllers, args.plants, args.duration, args.skip_closed_loop, args.bias,
+                      args.payload)
+    if args.log is not None and any(flight_options):
+        raise QuadsimError("with a LOG nothing is flown: drop --controllers, --plants, --duration, "
+                           "--skip-closed-loop, --bias and --payload")
     if args.horizon is not None and args.horizon < 1:
         raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
     result = _from_log(args) if args.log is not None else _fly(args, load_model(args.model))
@@ -111,18 +115,20 @@ def _from_log(args: argparse.Namespace) -> dict:
 
 
 def _fly(args: argparse.Namespace, model: mujoco.MjModel) -> dict:
+    disturbance = Disturbance(bias=args.bias, payload=args.payload)  # checked before minutes of work
     quad = Quad(model)  # the controllers' model: nominal, it knows no disturbance
     out: dict = {"open_loop": [compare.open_loop(compare.excitation(quad, ts=args.ts), ts=args.ts,
                                                   model=model, source="excitation")],
                  "runs": {}, "params": quad.params, "model": model}
     if args.skip_closed_loop:
         return out
-    if args.payload < 0:
-        raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")
-    disturbance = Disturbance(bias=args.bias, payload=args.payload)
     reference = LettersPath(tf=args.tf)
     duration = args.duration or args.tf
-    for name in args.controllers or tuple(common.CONTROLLERS):
+    names = args.controllers or [
+        # By default every controller this version has; one asked for by name must be there.
+        name for name, (module, _) in common.CONTROLLERS.items() if importlib.util.find_spec(module)
+    ]
+    for name in names:
         controller = common.build_controller(name, quad, args)
         for plant_name in args.plants or PLANTS:
             print(f"compare: flying {name} on {plant_name} for {duration:g} s", file=sys.stderr)
