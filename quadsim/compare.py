@@ -15,7 +15,8 @@ and Euler's equations; only the attitude kinematics differ. The course integrate
 theta_dot = omega, the rigid body (and MuJoCo, on a quaternion) theta_dot = E(theta)^-1 omega,
 with E = I only at beta = gamma = 0. So the course model is exact at hover, rotates roll and
 pitch responses into each other once the vehicle is yawed, and mis-integrates a tilted,
-turning vehicle's attitude at second order in the tilt.
+turning vehicle's attitude (an Euler-rate error of second order in the tilt, which the yaw
+turned through within a control period makes first order).
 """
 
 from __future__ import annotations
@@ -222,7 +223,7 @@ def excitation(
 
     Args:
         quad: the model the pulses are sized on (trim thrust, input gains).
-        ts: control period [s]; the pulse edges (1 s and 2 s) should be multiples of it.
+        ts: control period [s]; it must divide 1 s, so that the pulses come out symmetric.
         climb: height gained [m]; yaw: heading change [rad]; tilt: peak roll and pitch [rad].
 
     Returns:
@@ -230,9 +231,11 @@ def excitation(
 
     Raises:
         ValueError: an amplitude is not finite, the tilt would leave the moderate range
-            (|tilt| <= 0.3 rad keeps clear of the floor and the Euler singularity), or the
-            thrusts would leave the rotor limits.
+            (|tilt| <= 0.3 rad keeps clear of the floor and the Euler singularity), the
+            thrusts would leave the rotor limits, or ts does not divide 1 s.
     """
+    if not (ts > 0 and abs(1.0 / ts - round(1.0 / ts)) < 1e-9):
+        raise ValueError(f"the excitation needs a control period that divides 1 s (e.g. 0.2 s), got {ts} s")
     if not all(np.isfinite(v) for v in (climb, yaw, tilt)) or abs(tilt) > 0.3 or abs(climb) > 2.5:
         raise ValueError(f"excitation needs finite amplitudes with |tilt| <= 0.3 rad and |climb| <= 2.5 m, "
                          f"got climb={climb}, yaw={yaw}, tilt={tilt}")
@@ -268,7 +271,7 @@ def excitation(
 
 @dataclasses.dataclass(frozen=True)
 class PredictionError:
-    """A controller's predicted trajectories against what the plant then did.
+    """Predicted trajectories (a controller's plans, or a model fed the flown thrusts) against the flight.
 
     Attributes:
         ts: control period [s]: prediction step j lies j * ts ahead.
@@ -290,17 +293,20 @@ class PredictionError:
         return _nanstat(np.nanmedian, self.position)
 
     def p90_position(self) -> np.ndarray:
+        """90th percentile over control steps of the position error, per prediction step (N+1,) [m]."""
         return _nanstat(lambda a, axis: np.nanpercentile(a, 90, axis=axis), self.position)
 
     def median_attitude(self) -> np.ndarray:
+        """Median over control steps of the attitude error, per prediction step (N+1,) [rad]."""
         return _nanstat(np.nanmedian, self.attitude)
 
     def trusted_steps(self, tolerance: float = PREDICTION_TOLERANCE) -> int:
         """How many steps ahead the median position error stays within ``tolerance`` [m]."""
         over = np.flatnonzero(~(self.median_position() <= tolerance))
-        return int(over[0]) - 1 if over.size else self.horizon
+        return max(int(over[0]) - 1, 0) if over.size else self.horizon
 
     def summary(self, tolerance: float = PREDICTION_TOLERANCE) -> dict:
+        """The trusted horizon and the errors at a few steps ahead (JSON-ready)."""
         med, p90, att = self.median_position(), self.p90_position(), self.median_attitude()
         at = [j for j in (0, 1, 5, 10, 20, 40) if j <= self.horizon]
         trusted = self.trusted_steps(tolerance)
@@ -332,8 +338,7 @@ def prediction_error(run: Run) -> PredictionError:
 
     Prediction j of step k is compared with the state at control instant k + j. The flown
     trajectory followed re-planned commands, not the plan, so the error holds both the model's
-    error and the re-planning; fly the same controller on its own model (the analytic plant) to
-    see the re-planning part alone.
+    error and the re-planning; :func:`model_error` measures the model's part alone.
 
     Raises:
         ValueError: no step of the run carries a predicted trajectory.
@@ -451,6 +456,8 @@ class AttitudeSweep:
         return out
 
     def summary(self, threshold: float = ACCEL_TOLERANCE) -> dict:
+        """Errors at the swept angle nearest the course's tilt bound, and where each model passes
+        ``threshold`` [m/s^2] (JSON-ready)."""
         limit = int(np.argmin(np.abs(self.angles - TILT_LIMIT)))
         not_angles = [i for i in range(S.NX) if i not in range(S.ANGLES.start, S.ANGLES.stop)]
         return {
