@@ -51,7 +51,8 @@ RUN_METADATA = "quadsim.run"
 RESULT_METADATA = "quadsim.result"
 MODEL_ATTACHMENT = "model.xml"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-# ~1 s of flight per chunk at Ts = 0.2 s: a crash loses at most that much.
+# Uncompressed chunk size: about one control step with a 40-step MPC prediction (0.2 s of
+# flight), a few steps without; a run that dies loses at most that much.
 CHUNK_SIZE = 16 * 1024
 
 _FLOAT = {"type": ["number", "null"], "description": "null stands for a non-finite value"}

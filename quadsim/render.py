@@ -29,8 +29,9 @@ from quadsim.references import reference_from_config
 from quadsim.runner import Run
 
 CAMERAS = ("chase", "overview")
-TRAIL_DT = 0.1  # spacing of the trail's vertices [s]; finer adds geoms, not visible detail
-MAX_TRAIL_SEGMENTS = 2000
+# The trail keeps only the vertices needed to stay within this distance of the flown path [m]:
+# each segment is one geom (~20 us of llvmpipe time), and the path is mostly straight.
+TRAIL_TOLERANCE = 0.005
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +136,37 @@ def interpolate_poses(run: Run, times: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return pos, quat
 
 
+def simplify(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Indices of a polyline's vertices to keep so that it stays within ``tolerance`` of all points.
+
+    Ramer-Douglas-Peucker: keep the ends, then recursively the point farthest from the chord
+    while it is farther than the tolerance. points: (n, 3) [m]; returns sorted indices.
+    """
+    n = len(points)
+    if n <= 2:
+        return np.arange(n)
+    keep = np.zeros(n, dtype=bool)
+    keep[[0, n - 1]] = True
+    stack = [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        chord = points[j] - points[i]
+        rel = points[i + 1 : j] - points[i]
+        length = np.linalg.norm(chord)
+        if length > 0:
+            dist = np.linalg.norm(np.cross(rel, chord / length), axis=1)
+        else:
+            dist = np.linalg.norm(rel, axis=1)
+        far = int(np.argmax(dist))
+        if dist[far] > tolerance:
+            m = i + 1 + far
+            keep[m] = True
+            stack += [(i, m), (m, j)]
+    return np.flatnonzero(keep)
+
+
 def _reference_points(run: Run) -> np.ndarray | None:
     config = run.info.get("reference")
     if config:
@@ -229,8 +261,7 @@ class FrameRenderer:
         self.reference = _reference_points(run)
         self.fine_t, fine_x = _finite_samples(run)
         self.fine_pos = fine_x[:, S.POS]
-        stride = max(1, round(TRAIL_DT / np.median(np.diff(self.fine_t)))) if len(self.fine_t) > 1 else 1
-        self._trail_idx = np.arange(0, len(self.fine_t), stride)
+        self._trail_idx = simplify(self.fine_pos, TRAIL_TOLERANCE)
         self.font = _caption_font(settings.height) if settings.caption else None
         self.label = controller_label(run)
         self._line = max(1.0, settings.height / 240)
@@ -255,7 +286,7 @@ class FrameRenderer:
         if self.reference is not None:
             overlay.polyline(self.reference, foxglove.REFERENCE_RGBA, self._line * 1.5)
         n_done = int(np.searchsorted(self.fine_t, t, side="right"))
-        trail_idx = self._trail_idx[self._trail_idx < n_done][-MAX_TRAIL_SEGMENTS:]
+        trail_idx = self._trail_idx[self._trail_idx < n_done]
         trail = np.vstack([self.fine_pos[trail_idx], pos[None]])
         overlay.polyline(trail, foxglove.TRAIL_RGBA, self._line * 2)
         k = self._step_at(t)

@@ -22,6 +22,7 @@ from quadsim.render import (
     load_render_model,
     render_run,
     render_still,
+    simplify,
 )
 from quadsim.runner import simulate
 
@@ -70,6 +71,19 @@ def test_slerp_halves_the_angle_and_takes_the_short_way():
     assert np.allclose(_slerp(q0, -q1, 0.5), half)  # -q1 is the same rotation
 
 
+def test_trail_simplification_stays_within_its_tolerance(flight, rng):
+    points = np.cumsum(rng.normal(size=(400, 3)) * 0.01, axis=0)  # a wiggly random walk [m]
+    for path in (points, flight.run.fine_x[:, S.POS]):
+        keep = simplify(path, 0.005)
+        assert keep[0] == 0 and keep[-1] == len(path) - 1 and len(keep) < len(path)
+        a, b = path[keep[:-1]], path[keep[1:]]
+        ab = b - a
+        s = np.clip(np.einsum("pij,ij->pi", path[:, None] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-300),
+                    0, 1)
+        gap = np.linalg.norm(path[:, None] - (a[None] + s[..., None] * ab[None]), axis=2).min(axis=1)
+        assert gap.max() <= 0.005 + 1e-12
+
+
 def test_a_missing_backend_names_the_package_to_install(monkeypatch):
     monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.setattr(gl, "probe", lambda backend: "AttributeError: 'NoneType' object has no attribute 'glGetError'")
@@ -79,6 +93,19 @@ def test_a_missing_backend_names_the_package_to_install(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     with pytest.raises(gl.GLUnavailable, match="MUJOCO_GL=osmesa does not work.*install libosmesa6"):
         gl.choose()
+
+
+def test_osmesa_is_the_fallback_when_egl_fails(monkeypatch):
+    monkeypatch.setattr(gl, "_chosen", None)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    tried = []
+
+    def probe(backend):
+        tried.append(backend)
+        return "EGL: no display" if backend == "egl" else None
+
+    monkeypatch.setattr(gl, "probe", probe)
+    assert gl.choose() == "osmesa" and tried == ["egl", "osmesa"]
 
 
 def _rotor_centroid(frame: np.ndarray) -> np.ndarray | None:
