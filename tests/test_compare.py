@@ -109,6 +109,8 @@ def test_open_loop_rejects_bad_commands(mj_model):
         compare.open_loop(np.zeros((2, 4)), model=mj_model, plants=("rigid",))
     with pytest.raises(ValueError, match="tilt"):
         compare.excitation(Quad(mj_model), tilt=0.8)
+    with pytest.raises(ValueError, match="divides 1 s"):
+        compare.excitation(Quad(mj_model), ts=0.15)
 
 
 def test_open_loop_stops_at_the_floor(mj_model):
