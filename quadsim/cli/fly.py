@@ -34,6 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tf", type=common.positive_float, default=40.0, help="path duration Tf [s]")
     p.add_argument("--ts", type=common.positive_float, default=0.2, help="control period [s]")
     p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
+    p.add_argument("--poles", nargs=3, type=common.finite_float, default=None, metavar=("P1", "P2", "P3"),
+                   help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
     p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
     p.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
                    help="attitude kinematics of the NMPC's prediction model")
