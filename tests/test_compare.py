@@ -308,6 +308,12 @@ def test_cli_compares_a_log_alone(capsys, tmp_path, mj_model, quad, coarse_sweep
     assert (row["controller"], row["plant"]) == ("lqr", "mujoco")
     assert row["path_rmse_m"] == pytest.approx(flown.summary()["path_rmse_m"])
     assert out["prediction"][0]["horizon_steps"] == HORIZON and len(out["model_error"]) == 3
+    # The same as tables: one section each.
+    assert cli_main(["compare", str(path), "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    for heading in ("Open loop: log lqr.mcap", "Closed loop: the logged run", "Prediction error",
+                    "Model error", "Attitude sweep"):
+        assert heading in text
 
 
 def test_cli_rejects_a_file_that_is_not_a_log(capsys, tmp_path):

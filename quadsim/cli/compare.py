@@ -52,6 +52,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="control period [s], a multiple of MuJoCo's 5 ms step")
     p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
     p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
+    p.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
+                   help="attitude kinematics of the NMPC's prediction model")
+    p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
+                   help="NMPC: soft limit on |roll| and |pitch| (default none)")
     p.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
     p.add_argument("--bias", type=common.finite_float, default=0.0,
                    help="thrust bias on every rotor of the closed-loop plants (the course used -0.1)")
@@ -216,10 +220,12 @@ def _print(result: dict, plots: list[Path]) -> None:
         common.print_table(rows, ("controller", "plant", "status", "rmse [m]", "max tilt [rad]", "thrust",
                                   f"tilt > {TILT_LIMIT}", "thrust clipped", "fallbacks", "solve ms med",
                                   "p99"))
-        print()
+        print(f"(the {TILT_LIMIT} rad tilt bound binds the linear controllers; the NMPC has none unless "
+              "--tilt-limit)")
         for (c, p), r in result["runs"].items():
             if r.reason and r.status.value != "complete":
                 print(f"{c} on {p}: {r.reason}")
+        print()
 
     if result["predictions"]:
         print(f"Prediction error: median |predicted - flown position| [m] j steps ahead, the controller's "
