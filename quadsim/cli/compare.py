@@ -134,11 +134,13 @@ def _fly(args: argparse.Namespace, model: mujoco.MjModel) -> dict:
     ]
     for name in names:
         controller = common.build_controller(name, quad, args)
+        # The NMPC's model is the point of a comparison: say when it is not the course model.
+        label = f"{name}-rigid" if name == "nmpc" and args.nmpc_kinematics == "rigid" else name
         for plant_name in args.plants or PLANTS:
-            print(f"compare: flying {name} on {plant_name} for {duration:g} s", file=sys.stderr)
+            print(f"compare: flying {label} on {plant_name} for {duration:g} s", file=sys.stderr)
             plant = make_plant(plant_name, model=model, disturbance=disturbance)
-            info = {"controller": {"name": name}, "plant": plant_name}
-            out["runs"][name, plant_name] = simulate(plant, controller, reference, ts=args.ts,
+            info = {"controller": {"name": label}, "plant": plant_name}
+            out["runs"][label, plant_name] = simulate(plant, controller, reference, ts=args.ts,
                                                      duration=duration, info=info)
     # The path's commands as the physics turned them into thrust, replayed open loop: the issue's
     # "rigid and MuJoCo agree over the 40 s path" check on real controller commands.
