@@ -418,7 +418,7 @@ def read_log(path: str | Path, *, warn: bool = True) -> Log:
                     take(record)
                 offset = f.tell()
         except Exception as exc:  # noqa: BLE001 - a damaged file can fail anywhere in mcap/zstd/json
-            problem = _describe(exc)
+            problem = _describe(exc, at_end=offset == size)
     if RUN_METADATA not in metadata:
         if problem:
             raise LogError(f"{path} holds no quadsim run metadata: {problem} after byte {offset} of {size}, "
@@ -438,8 +438,10 @@ def read_log(path: str | Path, *, warn: bool = True) -> Log:
                complete=complete, problem=problem, recovery=recovery)
 
 
-def _describe(exc: Exception) -> str:
+def _describe(exc: Exception, *, at_end: bool) -> str:
     """A reader failure in words: where a file was cut short, or what is corrupted."""
+    if isinstance(exc, EndOfFile) and at_end:
+        return "the file stops after a complete record, without its footer: the writer was stopped"
     if isinstance(exc, (EndOfFile, RecordLengthLimitExceeded, struct.error)):
         return "the file is cut short inside a record"
     if isinstance(exc, CRCValidationError):

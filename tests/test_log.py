@@ -315,3 +315,25 @@ def test_the_foxglove_layout_shows_only_topics_the_logs_have():
     assert {"/quad/model", "/reference/path", "/mpc/prediction"} <= set(panel["topics"])
     plots = [c for k, c in layout["configById"].items() if k.startswith("Plot!")]
     assert len(plots) == 3 and all(c["paths"] for c in plots)
+
+
+def test_the_log_is_streamed_while_the_run_flies(tmp_path):
+    """What a killed process leaves: read the file while it is still being written."""
+    path = tmp_path / "live.mcap"
+    seen = []
+
+    class Reader:  # runs after the McapSink on every step
+        def begin(self, info):
+            pass
+
+        def record(self, step):
+            seen.append(len(read_log(path, warn=False).run.u))
+
+        def end(self, run):
+            pass
+
+    plant = make_plant("mujoco")
+    reference = LettersPath(tf=4.0)
+    simulate(plant, PDController(plant.params), reference, ts=0.2, duration=3.0,
+             info={"reference": reference.config()}, sinks=[McapSink(path), Reader()])
+    assert seen == sorted(seen) and seen[-1] >= len(seen) - 4, seen  # at most a chunk (~3 steps) behind
