@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     result["predictions"] = _predictions(result["runs"])
     # The models alone, fed the flown thrusts, on the runs whose plant is the physics (a log's
     # run whatever its plant): what is left of the prediction error without re-planning.
-    physics = {k: r for k, r in result["runs"].items() if k[1] == "mujoco" or args.log is not None}
+    physics = {k: r for k, r in result["runs"].items()
+               if (k[1] == "mujoco" or args.log is not None) and len(r.u_applied)}
     steps = compare.model_steps(Quad(model), ts=next(iter(physics.values())).ts) if physics else {}
     result["models"] = {(c, p, name): compare.model_error(r, step) for (c, p), r in physics.items()
                         for name, step in steps.items()}
