@@ -7,6 +7,7 @@ package, and only ``quadsim.cli`` wires the two together.
 
 from quadsim.dynamics import dynamics, rk4_step
 from quadsim.errors import ModelError, QuadsimError, TrimError
+from quadsim.log import McapSink, read_run
 from quadsim.params import QuadParams, load_model, params_from_model
 from quadsim.plants import AnalyticPlant, Disturbance, MujocoPlant, make_plant
 from quadsim.quad import Quad, Subsystem, c2d
@@ -15,7 +16,7 @@ from quadsim.runner import Command, Diagnostics, Run, RunStatus, simulate
 
 __all__ = [
     "AnalyticPlant", "Command", "ConstantReference", "Diagnostics", "Disturbance", "LettersPath",
-    "ModelError", "MujocoPlant", "Quad", "QuadParams", "QuadsimError", "Run", "RunStatus",
+    "McapSink", "ModelError", "MujocoPlant", "Quad", "QuadParams", "QuadsimError", "Run", "RunStatus",
     "Subsystem", "TrimError", "c2d", "dynamics", "load_model", "make_plant", "params_from_model",
-    "rk4_step", "simulate",
+    "read_run", "rk4_step", "simulate",
 ]
