@@ -284,6 +284,19 @@ def test_cli_flies_the_matrix_and_writes_json_and_plots(monkeypatch, capsys, tmp
         "open_loop_linear_path_commands.png", "prediction_error.png"]
 
 
+class _Broken(_LQR):
+    def step(self, x, ref, t):
+        raise RuntimeError("solver exploded")
+
+
+def test_cli_reports_a_controller_that_fails_at_once(monkeypatch, capsys, coarse_sweep):
+    monkeypatch.setattr(common, "build_controller", lambda name, quad, args: _Broken(quad))
+    assert cli_main(["compare", "--controllers", "nmpc", "--plants", "mujoco", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "controller_error" in text and "nmpc on mujoco: RuntimeError: solver exploded" in text
+    assert "Model error" not in text and "path commands" not in text
+
+
 def test_cli_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
     assert cli_main(["compare", str(tmp_path / "missing.mcap"), "--controllers", "nmpc"]) == 2
     assert "nothing is flown" in capsys.readouterr().err
