@@ -227,8 +227,11 @@ class McapSink:
 
     def begin(self, info: dict) -> None:
         xml = model_xml(self.model_path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - open across begin/record/end
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")  # noqa: SIM115 - open across begin/record/end
+        except OSError as exc:
+            raise LogError(f"cannot write the log {self.path}: {exc.strerror or exc}; choose another --log") from exc
         self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(library=f"quadsim {_versions().get('quadsim', '?')}")
         schema_ids = {}
@@ -312,7 +315,8 @@ def write_run(run: Run, path: str | Path, *, model_path: str | Path | None = Non
     sink = McapSink(path, model_path=model_path)
     sink.begin(run.info)
     for k in range(len(run.u)):
-        inside = (run.fine_t > run.t[k]) & (run.fine_t <= run.t[k + 1])
+        # Fine times are sums t_k + offset: compare with a margin far below the sample spacing.
+        inside = (run.fine_t > run.t[k] + 1e-9) & (run.fine_t <= run.t[k + 1] + 1e-9)
         sink.record(StepRecord(k, float(run.t[k]), run.x[k], run.ref[k], Command(run.u[k], run.diagnostics[k]),
                                run.u_applied[k], run.fine_t[inside], run.fine_x[inside]))
     sink.end(run)
