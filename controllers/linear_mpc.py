@@ -195,6 +195,7 @@ class SubsystemMPC:
         self.terminal = self._terminal_set() if settings.terminal_set else None
         self._steady_state_map()
         self._condense(n, N)
+        self._key: tuple[float, float] | None = None  # the (r, d) whose target bounds are cached
         self._qp = self._build_qp()
         self.reset()
 
@@ -246,17 +247,15 @@ class SubsystemMPC:
         powers = [np.eye(n)]
         for _ in range(N):
             powers.append(a_cl @ powers[-1])
-        self._phi = np.vstack(powers)  # dx = phi dx0 + gamma c, ((N+1) n, ...)
+        phi = np.vstack(powers)  # dx = phi dx0 + gamma c, rows k = 0..N
         gamma = np.zeros(((N + 1) * n, N))
         for k in range(1, N + 1):
             for j in range(k):
                 gamma[k * n:(k + 1) * n, j] = (powers[k - 1 - j] @ self.B)[:, 0]
-        self._gamma = gamma
-        # dU = input_g c + input_d dx0
-        self._input_g = np.eye(N) - np.kron(np.eye(N), self.K) @ gamma[: N * n]
-        self._input_d = -np.kron(np.eye(N), self.K) @ self._phi[: N * n]
-        self._pred_map = np.hstack([self._phi, gamma])  # dx = pred_map (dx0, c)
-        self._input_map = np.hstack([self._input_d, self._input_g])  # dU = input_map (dx0, c)
+        input_g = np.eye(N) - np.kron(np.eye(N), self.K) @ gamma[: N * n]  # dU = input_g c + input_d dx0
+        input_d = -np.kron(np.eye(N), self.K) @ phi[: N * n]
+        self._pred_map = np.hstack([phi, gamma])  # dx = pred_map (dx0, c)
+        self._input_map = np.hstack([input_d, input_g])  # dU = input_map (dx0, c)
         self._zero_c = np.zeros(N)
         self._H = (self.R + float((self.B.T @ self.P @ self.B)[0, 0])) * np.eye(N)
         # Constraint rows lo <= G c + D dx0 <= hi: inputs k < N, bounded states k = 1..N (k < N
@@ -267,13 +266,13 @@ class SubsystemMPC:
         last = N - 1 if self.terminal is not None else N
         rows = [k * n + i for k in range(1, last + 1) for i in bounded]
         self._state_rows = np.array(bounded * last, dtype=int)
-        g_rows, d_rows = [gamma[rows]], [self._phi[rows]]
+        g_rows, d_rows = [gamma[rows]], [phi[rows]]
         if self._input_rows:
-            g_rows.insert(0, self._input_g)
-            d_rows.insert(0, self._input_d)
+            g_rows.insert(0, input_g)
+            d_rows.insert(0, input_d)
         if self.terminal is not None:
             g_rows.append(self.terminal.H @ gamma[N * n:])
-            d_rows.append(self.terminal.H @ self._phi[N * n:])
+            d_rows.append(self.terminal.H @ phi[N * n:])
         G, D = np.vstack(g_rows), np.vstack(d_rows)
         # Unit-norm rows: the course's bounds span 0.035 rad to metres.
         norms = np.linalg.norm(G, axis=1)
@@ -315,6 +314,7 @@ class SubsystemMPC:
         qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         qp.settings.eps_abs, qp.settings.eps_rel = self.settings.eps_abs, 0.0
         qp.settings.max_iter = self.settings.max_iter
+        qp.settings.eps_duality_gap_abs, qp.settings.eps_duality_gap_rel = self.settings.eps_abs, 0.0
         # Only g = 0 and the bounds change between solves, so the previous (c, y) still has zero
         # primal and dual residuals while stale multipliers break complementarity: without the
         # duality-gap test proxsuite stops after 0 iterations on the outdated plan.
@@ -323,8 +323,6 @@ class SubsystemMPC:
         # iterations per outer one bound a failing solve to ~30 ms, while the hardest feasible
         # problems met (a 11 m step from rest) still solve in ~50 iterations.
         qp.settings.max_iter_in = 10
-        qp.settings.eps_duality_gap_abs, qp.settings.eps_duality_gap_rel = self.settings.eps_abs, 0.0
-        self._key = None
         _, _, lo, hi = self._target_bounds(0.0, 0.0)
         if m:
             qp.init(self._H, np.zeros(N), None, None, self._G, lo, hi)

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, seed, settings
+from hypothesis import assume, given, seed, settings
 from hypothesis import strategies as st
 
 from controllers.linear_mpc import (
@@ -24,7 +24,6 @@ from quadsim.runner import RunStatus, simulate
 
 TS = 0.2
 STEP = {"x": 2.0, "y": 2.0, "z": 2.0, "yaw": np.pi / 4}  # the course's step tests [m, rad]
-UNBOUNDED = Limits(-np.inf, np.inf, (-np.inf,) * 4, (np.inf,) * 4)
 
 
 @pytest.fixture(scope="module")
@@ -181,15 +180,14 @@ def test_a_target_beyond_the_input_bounds_is_reported_not_tracked(mpcs):
 # ---- recursive feasibility --------------------------------------------------------------------
 
 @seed(20191219)
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)  # 200 feasible starts: infeasible draws do not count
 @given(
     beta_dot=st.floats(-0.3, 0.3), beta=st.floats(-0.035, 0.035), x_dot=st.floats(-1.5, 1.5),
     x=st.floats(-6.0, 6.0), r=st.floats(-3.0, 3.0),
 )
 def test_recursive_feasibility_from_random_feasible_starts(mpc_x, beta_dot, beta, x_dot, x, r):
     x0 = np.array([beta_dot, beta, x_dot, x])
-    if not mpc_x.is_feasible(x0, r):
-        return  # only starts with a feasible first QP are claimed
+    assume(mpc_x.is_feasible(x0, r))  # the claim is for starts whose first QP is feasible
     xs, u, sols = closed_loop(mpc_x, x0, r=r, steps=40)
     assert not any(s.fallback for s in sols), [s.status for s in sols if s.fallback][:1]
     assert np.abs(xs[:, 1]).max() <= 0.035 + 1e-6
