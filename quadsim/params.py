@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import mujoco
@@ -53,14 +54,18 @@ class QuadParams:
     def inertia_matrix(self) -> np.ndarray:
         return np.diag(self.inertia)
 
-    @property
+    @functools.cached_property
     def input_map(self) -> np.ndarray:
-        """T (4, 4): v = T u with v = (F, M_alpha, M_beta, M_gamma) from rotor thrusts u."""
+        """T (4, 4): v = T u with v = (F, M_alpha, M_beta, M_gamma) from rotor thrusts u.
+
+        Cached: f(x, u) uses it on every evaluation (read-only, so sharing it is safe).
+        """
         t = np.zeros((4, 4))
         for i, (r, kf, km) in enumerate(zip(self.rotor_positions, self.thrust_gain, self.yaw_gain)):
             force = np.array([0.0, 0.0, kf])
             t[0, i] = kf
             t[1:4, i] = np.cross(r, force) + np.array([0.0, 0.0, km])
+        t.setflags(write=False)
         return t
 
     def with_payload(self, payload: float) -> "QuadParams":
