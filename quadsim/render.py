@@ -247,8 +247,11 @@ class FrameRenderer:
         self.run, self.settings = run, settings
         self.backend = gl.configure()
         high = settings.quality == "high"
-        # A private copy: the multisampling setting below must not change the caller's model.
+        # A private copy: the settings below must not change the caller's model.
         self.model = model = copy.deepcopy(model)
+        # The offscreen buffer must hold the frame: grow it rather than fail on a large --width.
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, settings.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, settings.height)
         if not high:
             # llvmpipe spends ~40 % of a frame on 4x multisampling; lines get a little jagged.
             model.vis.quality.offsamples = 0

@@ -62,6 +62,17 @@ def test_frames_are_interpolated_from_the_physics_samples(flight):
     assert np.allclose(pos[0], 0.5 * (run.fine_x[40, S.POS] + run.fine_x[41, S.POS]), atol=1e-14)
 
 
+def test_a_diverged_run_is_drawn_until_it_diverged(flight):
+    import dataclasses
+
+    fine_x = flight.run.fine_x.copy()
+    fine_x[100:] = np.nan
+    run = dataclasses.replace(flight.run, fine_x=fine_x)
+    times = frame_times(run, 30.0)
+    assert times[-1] <= run.fine_t[99] and times[-1] > run.fine_t[99] - 1 / 30
+    assert np.all(np.isfinite(interpolate_poses(run, times)[0]))
+
+
 def test_slerp_halves_the_angle_and_takes_the_short_way():
     q0 = np.array([1.0, 0.0, 0.0, 0.0])
     angle = 1.2
