@@ -191,6 +191,12 @@ class SubsystemMPC:
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise ValueError(f"subsystem {sub.name}: no LQR solution for this Q ({exc}); weight every mode") from exc
         self.K = np.linalg.solve(self.R + self.B.T @ self.P @ self.B, self.B.T @ self.P @ self.A)  # (1, n)
+        radius = np.abs(np.linalg.eigvals(self.A - self.B @ self.K)).max()
+        if radius >= 1.0 - 1e-9:
+            raise ValueError(
+                f"subsystem {sub.name}: the LQR closed loop is not stable (spectral radius {radius:.6g}): Q "
+                "leaves a marginal mode unweighted; weight every state, e.g. q = 10 for Q = 10 I"
+            )
         self._x_lo, self._x_hi = np.array(self.limits.x_min, float), np.array(self.limits.x_max, float)
         self.terminal = self._terminal_set() if settings.terminal_set else None
         self._steady_state_map()
@@ -477,6 +483,8 @@ class MergedLinearMPC:
         limits: Mapping[str, Limits] | None = None,
         patience: int = 5,
     ) -> None:
+        if patience < 1:
+            raise ValueError(f"patience must be >= 1 control step, got {patience}")
         self.settings, self.ts, self.patience = settings, ts, patience
         _, self.u_trim = quad.trim()
         limits = dict(limits or {})

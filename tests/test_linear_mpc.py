@@ -75,6 +75,13 @@ def test_q_not_positive_semidefinite_is_refused(subs):
         SubsystemMPC(subs["z"], settings=MPCSettings(q=np.diag([1.0, -1.0])))
     with pytest.raises(ValueError, match="positive semidefinite"):
         SubsystemMPC(subs["z"], settings=MPCSettings(q=-10.0))
+    with pytest.raises(ValueError, match="LQR closed loop is not stable"):
+        SubsystemMPC(subs["x"], settings=MPCSettings(q=0.0))
+
+
+def test_zero_patience_is_refused(quad):
+    with pytest.raises(ValueError, match="patience must be >= 1"):
+        MergedLinearMPC(quad, patience=0)
 
 
 def test_bounds_with_lower_above_upper_are_refused():
