@@ -118,4 +118,7 @@ def configure() -> str:
     # Safe only because PyOpenGL is not loaded yet: its platform is then still free to choose.
     os.environ["MUJOCO_GL"] = backend
     importlib.reload(gl_context)
+    import mujoco
+
+    mujoco.GLContext = gl_context.GLContext  # mujoco re-exports it; Renderer reads the module's
     return backend

@@ -164,10 +164,31 @@ def test_chase_camera_still_has_caption_and_overlays(flight, backend, tmp_path):
 
 
 @pytest.mark.render
+def test_render_cli_writes_a_still_and_a_video(flight, backend, tmp_path, capsys):
+    from quadsim import cli
+    from quadsim.log import write_run
+
+    log = write_run(flight.run, tmp_path / "cli.mcap")
+    assert cli.main(["render", str(log), "--at", "1.5", "--width", "160", "--height", "90"]) == 0
+    assert log.with_suffix(".png").stat().st_size > 1000
+    out = tmp_path / "clip.mp4"
+    assert cli.main(["render", str(log), "-o", str(out), "--width", "160", "--height", "90", "--fps", "10",
+                     "--camera", "overview"]) == 0
+    assert "31 frames 160x90 at 10 fps" in capsys.readouterr().out and out.stat().st_size > 1000
+
+
+def test_bench_lists_the_logging_and_rendering_benchmarks():
+    from quadsim.cli import bench
+
+    assert {"render", "log"} <= set(bench.available())
+
+
+@pytest.mark.render
 def test_the_backend_works_in_this_process_after_mujoco_was_imported(backend):
     import mujoco
 
     assert os.environ["MUJOCO_GL"] == backend
+    assert mujoco.GLContext is mujoco.rendering.classic.gl_context.GLContext
     model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
     with mujoco.Renderer(model, 8, 8) as renderer:
         renderer.update_scene(mujoco.MjData(model))
