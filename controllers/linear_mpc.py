@@ -19,7 +19,9 @@ invariant, so the recursive-feasibility guarantee survives tracking; for the cou
 subsystems the constrained components of every target are zero (lambda = 1, the set is just
 shifted) unless a disturbance estimate moves u_s (offset-free z: lambda < 1), and lambda <= 0
 means the target itself violates a bound: the reference cannot be held (reported, never flown
-silently).
+silently). With N = 40 the set never binds on the letters path (the flown track is the same
+without it, ``MPCSettings(terminal_set=False)``); it does bind, and refuse, for steps beyond
+~11 m from rest, which no 8 s horizon can settle under the tilt bound.
 
 The QP is built once (dense, proxsuite); per step only g and the bound vectors change, and each
 solve is warm-started from the previous one. A failed solve falls back to the rest of the
