@@ -138,3 +138,17 @@ def test_fly_with_the_linear_mpc_logs_and_renders(tmp_path, capsys):
     back = read_log(log)
     assert back.complete and len(back.run.u) == 10 and back.run.diagnostics[0].predicted is not None
     assert replay_log(back, "mujoco").state_error.max() < 1e-9
+
+
+def test_fly_without_a_gl_backend_still_logs_and_says_why_no_video(tmp_path, monkeypatch, capsys):
+    from quadsim import gl
+
+    monkeypatch.setitem(common.CONTROLLERS, "pd", ("flight_helpers", "from_cli"))
+    monkeypatch.setattr(gl, "_chosen", None)
+    monkeypatch.setattr(gl, "probe", lambda backend: "cannot open display")
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    log = tmp_path / "novideo.mcap"
+    assert cli.main(["fly", "--controller", "pd", "--reference", "hover", "--duration", "1", "--log", str(log)]) == 0
+    err = capsys.readouterr().err
+    assert "video skipped" in err and "apt-get install -y libegl1 libopengl0 libgl1-mesa-dri" in err
+    assert read_log(log).complete and not log.with_suffix(".mp4").exists()
