@@ -30,7 +30,7 @@ import subprocess
 import time
 import warnings
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import mujoco
 import numpy as np
@@ -41,119 +41,26 @@ from mcap.writer import CompressionType, Writer
 
 from quadsim import foxglove
 from quadsim import state as S
-from quadsim.errors import QuadsimError
+from quadsim.log_format import (
+    CHUNK_SIZE,
+    FORMAT,
+    MCAP_MAGIC,
+    MODEL_ATTACHMENT,
+    QUADSIM_SCHEMAS,
+    RESULT_METADATA,
+    RUN_METADATA,
+    RUN_TOPICS,
+    TOPICS,
+    LogError,
+    LogRecoveryWarning,
+    dumps,
+    floats,
+    log_time,
+    plain,
+)
 from quadsim.params import DEFAULT_SCENE
 from quadsim.references import reference_from_config
 from quadsim.runner import Command, Diagnostics, Run, RunStatus, StepRecord
-
-FORMAT = "quadsim-log/1"
-RUN_METADATA = "quadsim.run"
-RESULT_METADATA = "quadsim.result"
-MODEL_ATTACHMENT = "model.xml"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-# Uncompressed chunk size: about one control step with a 40-step MPC prediction (0.2 s of
-# flight), a few steps without; a run that dies loses at most that much.
-CHUNK_SIZE = 16 * 1024
-
-_FLOAT = {"type": ["number", "null"], "description": "null stands for a non-finite value"}
-_TIME_S = {"type": "number", "description": "simulation time [s]"}
-_STEP = {"type": ["integer", "null"], "description": "control step index k (null: a physics sample)"}
-
-
-def _vector(n: int, description: str, nullable: bool = False) -> dict:
-    vec = {"type": "array", "items": _FLOAT, "minItems": n, "maxItems": n, "description": description}
-    return {"anyOf": [vec, {"type": "null"}]} if nullable else vec
-
-
-def _schema(title: str, properties: dict) -> dict:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
-            "properties": properties, "required": list(properties)}
-
-
-QUADSIM_SCHEMAS: dict[str, dict] = {
-    "quadsim.State": _schema("quadsim.State", {
-        "t": _TIME_S, "k": _STEP,
-        "source": {"enum": ["control", "physics"],
-                   "description": "control: the state the controller saw at step k; physics: a fine sample"},
-        "x": _vector(S.NX, "12-state in course order: omega [rad/s], angles [rad], velocity [m/s], position [m]"),
-    }),
-    "quadsim.Command": _schema("quadsim.Command", {
-        "t": _TIME_S, "k": _STEP,
-        "u": _vector(S.NU, "commanded rotor thrusts, held over [t, t + Ts)"),
-        "u_applied": _vector(S.NU, "thrusts the rotors produced (bias added, limits applied)"),
-        "v": _vector(4, "subsystem inputs (x, y, z, yaw) where the controller has them", nullable=True),
-    }),
-    "quadsim.Reference": _schema("quadsim.Reference", {
-        "t": _TIME_S, "k": _STEP, "r": _vector(4, "reference (x [m], y [m], z [m], yaw [rad])"),
-    }),
-    "quadsim.Diagnostics": _schema("quadsim.Diagnostics", {
-        "t": _TIME_S, "k": _STEP,
-        "solve_ms": {"type": "number", "description": "optimization wall time [ms]"},
-        "status": {"type": "string"}, "iterations": {"type": "integer"}, "fallback": {"type": "boolean"},
-        "d_hat": {"description": "disturbance estimate (number, array or null)"},
-        "predicted": {"anyOf": [{"type": "array", "items": _vector(S.NX, "predicted 12-state")},
-                                {"type": "null"}], "description": "predicted trajectory (N+1, 12)"},
-    }),
-    "quadsim.RunStatus": _schema("quadsim.RunStatus", {
-        "t": _TIME_S, "status": {"enum": [s.value for s in RunStatus]}, "reason": {"type": "string"},
-        "steps": {"type": "integer"}, "final_ref": _vector(4, "final reference", nullable=True),
-        "path_xy": {"description": "reference polyline (m, 2) [m] or null"}, "summary": {"type": "object"},
-    }),
-}
-
-#: topic -> schema name. The quadsim.* topics carry the Run; the foxglove.* ones are for viewing.
-TOPICS: dict[str, str] = {
-    "/quad/state": "quadsim.State",
-    "/quad/command": "quadsim.Command",
-    "/reference": "quadsim.Reference",
-    "/controller/diagnostics": "quadsim.Diagnostics",
-    "/run/status": "quadsim.RunStatus",
-    "/tf": "foxglove.FrameTransform",
-    "/quad/pose": "foxglove.PoseInFrame",
-    "/reference/path": "foxglove.SceneUpdate",
-    "/mpc/prediction": "foxglove.SceneUpdate",
-    "/quad/model": "foxglove.SceneUpdate",
-}
-_RUN_TOPICS = {t for t, s in TOPICS.items() if s.startswith("quadsim.")}
-
-
-class LogError(QuadsimError):
-    """A file that is not a (readable) quadsim log."""
-
-
-class LogRecoveryWarning(UserWarning):
-    """A log was truncated or corrupted; the message says how much of the run was recovered."""
-
-
-def _ns(t: float) -> int:
-    return round(t * 1e9)
-
-
-def _floats(values) -> list:
-    arr = np.asarray(values, dtype=float)
-    if np.all(np.isfinite(arr)):
-        return arr.tolist()
-    return np.where(np.isfinite(arr), arr, None).tolist()
-
-
-def _plain(obj: Any) -> Any:
-    """JSON-ready copy: numpy converted, non-finite floats as None."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
-
-
-def _dumps(obj: Any) -> bytes:
-    # allow_nan=False: a NaN that slipped through would make the message unreadable in Foxglove.
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _versions() -> dict[str, str]:
@@ -236,7 +143,7 @@ class McapSink:
         self._writer.start(library=f"quadsim {_versions().get('quadsim', '?')}")
         schema_ids = {}
         for name, schema in {**QUADSIM_SCHEMAS, **foxglove.SCHEMAS}.items():
-            schema_ids[name] = self._writer.register_schema(name, "jsonschema", _dumps(schema))
+            schema_ids[name] = self._writer.register_schema(name, "jsonschema", dumps(schema))
         for topic, name in TOPICS.items():
             self._channels[topic] = self._writer.register_channel(topic, "json", schema_ids[name])
         self._writer.add_metadata(RUN_METADATA, run_metadata(info))
@@ -253,36 +160,36 @@ class McapSink:
         self._file.flush()
 
     def _write(self, topic: str, ns: int, message: dict) -> None:
-        self._writer.add_message(self._channels[topic], log_time=ns, publish_time=ns, data=_dumps(message))
+        self._writer.add_message(self._channels[topic], log_time=ns, publish_time=ns, data=dumps(message))
 
     def _state(self, t: float, k: int | None, x: np.ndarray) -> None:
-        ns = _ns(t)
+        ns = log_time(t)
         source = "physics" if k is None else "control"
-        self._write("/quad/state", ns, {"t": float(t), "k": k, "source": source, "x": _floats(x)})
+        self._write("/quad/state", ns, {"t": float(t), "k": k, "source": source, "x": floats(x)})
         if k is None:  # the 3-D view moves at the physics rate
             pose = foxglove.body_pose(x)
             self._write("/tf", ns, foxglove.frame_transform(ns, pose))
             self._write("/quad/pose", ns, foxglove.pose_in_frame(ns, pose))
 
     def _reference(self, t: float, k: int, r: np.ndarray) -> None:
-        self._write("/reference", _ns(t), {"t": float(t), "k": k, "r": _floats(r)})
+        self._write("/reference", log_time(t), {"t": float(t), "k": k, "r": floats(r)})
 
     def record(self, step: StepRecord) -> None:
-        ns = _ns(step.t)
+        ns = log_time(step.t)
         if step.k == 0:
             self._state(step.t, None, step.x)
         self._state(step.t, step.k, step.x)
         self._reference(step.t, step.k, step.ref)
         d = step.command.diagnostics
         self._write("/quad/command", ns, {
-            "t": float(step.t), "k": step.k, "u": _floats(step.command.u),
-            "u_applied": _floats(step.u_applied), "v": None if d.v is None else _floats(d.v),
+            "t": float(step.t), "k": step.k, "u": floats(step.command.u),
+            "u_applied": floats(step.u_applied), "v": None if d.v is None else floats(d.v),
         })
         predicted = None if d.predicted is None else np.asarray(d.predicted, dtype=float)
         self._write("/controller/diagnostics", ns, {
             "t": float(step.t), "k": step.k, "solve_ms": float(d.solve_ms), "status": str(d.status),
-            "iterations": int(d.iterations), "fallback": bool(d.fallback), "d_hat": _plain(d.d_hat),
-            "predicted": None if predicted is None else _floats(predicted),
+            "iterations": int(d.iterations), "fallback": bool(d.fallback), "d_hat": plain(d.d_hat),
+            "predicted": None if predicted is None else floats(predicted),
         })
         if predicted is not None:
             self._write("/mpc/prediction", ns, foxglove.scene_update(
@@ -299,11 +206,11 @@ class McapSink:
             self._state(float(run.fine_t[0]), None, run.fine_x[0])
         self._state(t_end, k, run.x[-1])
         self._reference(t_end, k, run.ref[-1])
-        summary = _plain(run.summary())
-        self._write("/run/status", _ns(t_end), {
+        summary = plain(run.summary())
+        self._write("/run/status", log_time(t_end), {
             "t": t_end, "status": run.status.value, "reason": run.reason, "steps": k,
-            "final_ref": None if run.final_ref is None else _floats(run.final_ref),
-            "path_xy": None if run.path_xy is None else _floats(run.path_xy), "summary": summary,
+            "final_ref": None if run.final_ref is None else floats(run.final_ref),
+            "path_xy": None if run.path_xy is None else floats(run.path_xy), "summary": summary,
         })
         self._writer.add_metadata(RESULT_METADATA, {key: json.dumps(v) for key, v in summary.items()})
         self._writer.finish()
@@ -325,7 +232,7 @@ def write_run(run: Run, path: str | Path, *, model_path: str | Path | None = Non
 
 def run_metadata(info: dict) -> dict[str, str]:
     """The ``quadsim.run`` metadata record (string values; JSON where structured)."""
-    info = _plain(info)
+    info = plain(info)
     meta = {"format": FORMAT, "created": datetime.datetime.now(datetime.UTC).isoformat()}
     for key in ("controller", "plant", "disturbance", "reference", "ts", "duration", "x0", "seed"):
         meta[key] = json.dumps(info.get(key))
@@ -386,7 +293,7 @@ def read_log(path: str | Path, *, warn: bool = True) -> Log:
     topics: dict[int, str] = {}
     metadata: dict[str, dict] = {}
     attachments: dict[str, bytes] = {}
-    messages: dict[str, list[dict]] = {t: [] for t in _RUN_TOPICS}
+    messages: dict[str, list[dict]] = {t: [] for t in RUN_TOPICS}
     complete, problem, chunks, offset = False, "", 0, 0
     with open(path, "rb") as f:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
@@ -533,4 +440,5 @@ def _diagnostics(diag: dict, cmd: dict) -> Diagnostics:
     )
 
 
-__all__ = ["Log", "LogError", "LogRecoveryWarning", "McapSink", "read_log", "read_run", "write_run"]
+__all__ = ["CHUNK_SIZE", "FORMAT", "MODEL_ATTACHMENT", "RESULT_METADATA", "RUN_METADATA", "TOPICS",
+           "Log", "LogError", "LogRecoveryWarning", "McapSink", "read_log", "read_run", "write_run"]
