@@ -67,8 +67,6 @@ class VideoSettings:
             raise ValueError(f"quality must be 'fast' or 'high', got {self.quality!r}")
 
 
-
-
 @dataclasses.dataclass(frozen=True)
 class RenderResult:
     """What a render produced: the file, the frame count and size, and the wall time [s]."""
