@@ -28,10 +28,9 @@ PREDICTION_RGBA = (0.2, 1.0, 0.35, 1.0)
 TRAIL_RGBA = (0.95, 0.35, 0.9, 1.0)
 
 _NUM = {"type": "number"}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
-                                          "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-_DURATION = {"type": "object", "properties": {"sec": {"type": "integer"},
-                                              "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+_NSEC = {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": _NSEC}}
+_DURATION = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": _NSEC}}
 _VEC3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: _NUM for k in "xyzw"}}
 _COLOR = {"type": "object", "properties": {k: _NUM for k in "rgba"}}
@@ -99,7 +98,8 @@ def _color(rgba) -> dict:
     return {"r": float(rgba[0]), "g": float(rgba[1]), "b": float(rgba[2]), "a": float(rgba[3])}
 
 
-_IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+_IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
 
 
 def euler_to_quat(alpha: float, beta: float, gamma: float) -> tuple[float, float, float, float]:
@@ -156,7 +156,8 @@ def line_strip(points: np.ndarray, rgba, thickness: float) -> dict:
 
 def scene_update(ns: int, entity_id: str, points: np.ndarray, rgba, thickness: float = 3.0) -> dict:
     """foxglove.SceneUpdate with one world-frame line-strip entity (replaces the same id)."""
-    return {"deletions": [], "entities": [_entity(ns, entity_id, lines=[line_strip(points, rgba, thickness)])]}
+    entity = _entity(ns, entity_id, lines=[line_strip(points, rgba, thickness)])
+    return {"deletions": [], "entities": [entity]}
 
 
 def quad_model(model: mujoco.MjModel, body: str = BODY_FRAME) -> dict:

@@ -138,7 +138,8 @@ class McapSink:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")  # noqa: SIM115 - open across begin/record/end
         except OSError as exc:
-            raise LogError(f"cannot write the log {self.path}: {exc.strerror or exc}; choose another --log") from exc
+            reason = exc.strerror or exc
+            raise LogError(f"cannot write the log {self.path}: {reason}; choose another --log") from exc
         self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(library=f"quadsim {_versions().get('quadsim', '?')}")
         schema_ids = {}
@@ -224,8 +225,9 @@ def write_run(run: Run, path: str | Path, *, model_path: str | Path | None = Non
     for k in range(len(run.u)):
         # Fine times are sums t_k + offset: compare with a margin far below the sample spacing.
         inside = (run.fine_t > run.t[k] + 1e-9) & (run.fine_t <= run.t[k + 1] + 1e-9)
-        sink.record(StepRecord(k, float(run.t[k]), run.x[k], run.ref[k], Command(run.u[k], run.diagnostics[k]),
-                               run.u_applied[k], run.fine_t[inside], run.fine_x[inside]))
+        command = Command(run.u[k], run.diagnostics[k])
+        sink.record(StepRecord(k, float(run.t[k]), run.x[k], run.ref[k], command, run.u_applied[k],
+                               run.fine_t[inside], run.fine_x[inside]))
     sink.end(run)
     return sink.path
 

@@ -44,7 +44,8 @@ QUADSIM_SCHEMAS: dict[str, dict] = {
         "t": _TIME_S, "k": _STEP,
         "source": {"enum": ["control", "physics"],
                    "description": "control: the state the controller saw at step k; physics: a fine sample"},
-        "x": _vector(S.NX, "12-state in course order: omega [rad/s], angles [rad], velocity [m/s], position [m]"),
+        "x": _vector(S.NX, "12-state in course order: omega [rad/s], angles [rad], velocity [m/s], "
+                           "position [m]"),
     }),
     "quadsim.Command": _schema("quadsim.Command", {
         "t": _TIME_S, "k": _STEP,

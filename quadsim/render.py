@@ -203,8 +203,8 @@ class _Overlay:
     def marker(self, pos: np.ndarray, rgba, radius: float) -> None:
         geom = self._next()
         if geom is not None:
-            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, radius), np.asarray(pos, float),
-                                self._eye, np.asarray(rgba, dtype=np.float32))
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, radius),
+                                np.asarray(pos, float), self._eye, np.asarray(rgba, dtype=np.float32))
 
 
 def _caption_font(height: int):
@@ -295,7 +295,8 @@ class FrameRenderer:
             predicted = self.run.diagnostics[k].predicted
             if predicted is not None:
                 pts = np.asarray(predicted)[:, S.POS]
-                overlay.polyline(pts[np.all(np.isfinite(pts), axis=1)], foxglove.PREDICTION_RGBA, self._line * 2)
+                pts = pts[np.all(np.isfinite(pts), axis=1)]
+                overlay.polyline(pts, foxglove.PREDICTION_RGBA, self._line * 2)
             overlay.marker(self.run.ref[k, :3], foxglove.REFERENCE_RGBA, 0.04)
         image = self.renderer.render().copy()
         if self.font is not None:

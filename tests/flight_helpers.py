@@ -18,7 +18,7 @@ HORIZON = 10
 
 
 class PDController:
-    """Cascaded PD: position (natural frequency 0.7 rad/s) over attitude (2.5 rad/s), both critically damped."""
+    """Cascaded PD: position (0.7 rad/s) over attitude (2.5 rad/s), both critically damped."""
 
     name = "pd"
 

@@ -167,7 +167,8 @@ def test_metadata_and_attached_model_make_the_log_self_contained(logged):
     log = read_log(path)
     meta = log.metadata
     assert meta["plant"] == "mujoco" and meta["disturbance"] == {"bias": -0.05, "payload": 0.5}
-    assert meta["controller"]["name"] == "pd" and meta["reference"] == {"kind": "mpc", "tf": 4.0, "height": 1.0}
+    assert meta["controller"]["name"] == "pd"
+    assert meta["reference"] == {"kind": "mpc", "tf": 4.0, "height": 1.0}
     assert meta["ts"] == 0.2 and meta["duration"] == 3.0 and meta["seed"] == 7
     assert {"mujoco", "numpy", "mcap", "python"} <= set(meta["versions"])
     assert meta["git"] and meta["model"] == MODEL_ATTACHMENT

@@ -89,15 +89,15 @@ def test_trail_simplification_stays_within_its_tolerance(flight, rng):
         assert keep[0] == 0 and keep[-1] == len(path) - 1 and len(keep) < len(path)
         a, b = path[keep[:-1]], path[keep[1:]]
         ab = b - a
-        s = np.clip(np.einsum("pij,ij->pi", path[:, None] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-300),
-                    0, 1)
+        along = np.einsum("pij,ij->pi", path[:, None] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-300)
+        s = np.clip(along, 0, 1)
         gap = np.linalg.norm(path[:, None] - (a[None] + s[..., None] * ab[None]), axis=2).min(axis=1)
         assert gap.max() <= 0.005 + 1e-12
 
 
 def test_a_missing_backend_names_the_package_to_install(monkeypatch):
     monkeypatch.setattr(gl, "_chosen", None)
-    monkeypatch.setattr(gl, "probe", lambda backend: "AttributeError: 'NoneType' object has no attribute 'glGetError'")
+    monkeypatch.setattr(gl, "probe", lambda backend: "AttributeError: no attribute 'glGetError'")
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     with pytest.raises(gl.GLUnavailable, match="libegl1 libopengl0 libgl1-mesa-dri.*libosmesa6"):
         gl.choose()

@@ -26,7 +26,8 @@ def _fly(path, plant="mujoco", disturbance=DISTURBED, duration=3.0):
     info = {"controller": {"name": "pd"}, "plant": plant.name,
             "disturbance": {"bias": disturbance.bias, "payload": disturbance.payload},
             "reference": reference.config()}
-    return simulate(plant, controller, reference, ts=0.2, duration=duration, info=info, sinks=[McapSink(path)])
+    return simulate(plant, controller, reference, ts=0.2, duration=duration, info=info,
+                    sinks=[McapSink(path)])
 
 
 @pytest.fixture(scope="module")
@@ -95,18 +96,20 @@ def test_replay_of_a_truncated_log_uses_what_was_recovered(mujoco_log, tmp_path,
 def test_fly_writes_a_log_that_reads_back_as_the_run(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(common.CONTROLLERS, "pd", ("flight_helpers", "from_cli"))
     log = tmp_path / "fly.mcap"
-    argv = ["fly", "--controller", "pd", "--duration", "2", "--tf", "3", "--bias", "-0.05", "--payload", "0.5",
-            "--log", str(log), "--no-video", "--json"]
+    argv = ["fly", "--controller", "pd", "--duration", "2", "--tf", "3", "--bias", "-0.05",
+            "--payload", "0.5", "--log", str(log), "--no-video", "--json"]
     assert cli.main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["log"] == str(log) and "video" not in summary
     back = read_run(log)
     # The same flight again, by hand: the logged run is exactly what simulate() gives.
     plant = make_plant("mujoco", disturbance=DISTURBED)
-    again = simulate(plant, PDController(make_plant("analytic").params), LettersPath(tf=3.0), ts=0.2, duration=2.0)
+    controller = PDController(make_plant("analytic").params)
+    again = simulate(plant, controller, LettersPath(tf=3.0), ts=0.2, duration=2.0)
     for name in ("t", "x", "u", "u_applied", "fine_t", "fine_x", "ref"):
         assert np.array_equal(getattr(back, name), getattr(again, name)), name
-    assert back.info["controller"]["name"] == "pd" and back.info["disturbance"] == {"bias": -0.05, "payload": 0.5}
+    assert back.info["controller"]["name"] == "pd"
+    assert back.info["disturbance"] == {"bias": -0.05, "payload": 0.5}
 
 
 def test_fly_reports_a_crash_and_logs_it(tmp_path, monkeypatch, capsys):
@@ -148,7 +151,8 @@ def test_fly_without_a_gl_backend_still_logs_and_says_why_no_video(tmp_path, mon
     monkeypatch.setattr(gl, "probe", lambda backend: "cannot open display")
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     log = tmp_path / "novideo.mcap"
-    assert cli.main(["fly", "--controller", "pd", "--reference", "hover", "--duration", "1", "--log", str(log)]) == 0
+    argv = ["fly", "--controller", "pd", "--reference", "hover", "--duration", "1", "--log", str(log)]
+    assert cli.main(argv) == 0
     err = capsys.readouterr().err
     assert "video skipped" in err and "apt-get install -y libegl1 libopengl0 libgl1-mesa-dri" in err
     assert read_log(log).complete and not log.with_suffix(".mp4").exists()
