@@ -154,7 +154,10 @@ class NonlinearMPC:
 
 
 def from_cli(quad: Quad, args: argparse.Namespace) -> NonlinearMPC:
-    """The NMPC as ``quadsim fly --controller nmpc`` asks for it (--solver, --horizon, --ts)."""
+    """The NMPC that ``quadsim fly --controller nmpc`` asks for.
+
+    Reads --solver, --horizon, --ts, --nmpc-kinematics, --tilt-limit and --nmpc-compile.
+    """
     horizon = getattr(args, "horizon", None)
     settings = NmpcSettings(
         horizon=DEFAULT_HORIZON if horizon is None else horizon,
@@ -162,6 +165,7 @@ def from_cli(quad: Quad, args: argparse.Namespace) -> NonlinearMPC:
         kinematics=getattr(args, "nmpc_kinematics", None) or quad.kinematics,
         solver=getattr(args, "solver", "fast"),
         tilt_limit=getattr(args, "tilt_limit", None),
+        compile_model=getattr(args, "nmpc_compile", False),
     )
     return NonlinearMPC(quad, settings)
 

@@ -163,7 +163,8 @@ class RtiSolver:
             jac, self.compile_s = compiled(jac)
         return jac.map(self.horizon)
 
-    def _build(self, jacobians, weights, tilt_limit, u_min, u_max) -> ca.Function:
+    def _build(self, jacobians: ca.Function, weights: Weights, tilt_limit: float | None,
+               u_min: np.ndarray, u_max: np.ndarray) -> ca.Function:
         n, nx, nu, nv, ns, nw = self.horizon, S.NX, S.NU, self.nv, self.ns, self.nw
         q, r = stage_cost_diagonal(weights)
 

@@ -41,12 +41,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="attitude kinematics of the NMPC's prediction model")
     p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
                    help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
+    p.add_argument("--nmpc-compile", action="store_true",
+                   help="NMPC fast path: compile its model with gcc (cached in ~/.cache/quadsim)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     out = p.add_argument_group("output")
     out.add_argument("--name", default=None,
-                     help="name of the outputs renders/NAME.mcap and .mp4 (default CONTROLLER-REFERENCE-PLANT)")
-    out.add_argument("--log", type=Path, default=None, metavar="PATH", help="MCAP log (default renders/NAME.mcap)")
-    out.add_argument("--video", type=Path, default=None, metavar="PATH", help="video (default renders/NAME.mp4)")
+                     help="outputs renders/NAME.mcap and .mp4 (default CONTROLLER-REFERENCE-PLANT)")
+    out.add_argument("--log", type=Path, default=None, metavar="PATH",
+                     help="MCAP log (default renders/NAME.mcap)")
+    out.add_argument("--video", type=Path, default=None, metavar="PATH",
+                     help="video (default: the log's path with .mp4)")
     out.add_argument("--no-video", action="store_true", help="do not render the video at the end")
     common.add_video_options(p)
     p.set_defaults(func=run)
@@ -73,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
     log_path = args.log or Path("renders") / f"{name}.mcap"
     settings = None if args.no_video else common.video_settings(args)  # option errors before flying
     sinks = [McapSink(log_path, model_path=args.model), common.ProgressSink(duration)]
-    run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info, sinks=sinks)
+    run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info,
+                    sinks=sinks)
     outputs = {"log": str(log_path)}
     if run_.status is not RunStatus.COMPLETE:
         print(f"quadsim: the run ended early ({run_.status.value}): {run_.reason or run_.status.message}; "

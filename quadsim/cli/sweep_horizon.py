@@ -11,12 +11,14 @@ error and the solve time per step (wall clock on this machine, noisy; compare wi
 from __future__ import annotations
 
 import argparse
+from typing import Callable, Sequence
 
 import numpy as np
 
 from controllers.nmpc import SOLVERS, NmpcSettings, NonlinearMPC
 from quadsim import state as S
 from quadsim.cli import common
+from quadsim.plants import Plant
 from quadsim.quad import Quad
 from quadsim.references import LettersPath
 from quadsim.runner import RunStatus, simulate
@@ -25,8 +27,8 @@ DEFAULT_HORIZONS = (1, 2, 3, 4, 5, 6, 8, 10, 15, 20, 30, 40)
 REACH_TOLERANCE = 0.05  # [m] from the final reference (3.5, 1, 1) at the end of the run
 
 
-def sweep(make_plant, quad: Quad, horizons, *, solver: str = "fast", duration: float = 45.0,
-          tf: float = 40.0) -> list[dict]:
+def sweep(make_plant: Callable[[], Plant], quad: Quad, horizons: Sequence[int], *, solver: str = "fast",
+          duration: float = 45.0, tf: float = 40.0) -> list[dict]:
     """Fly the letters path once per horizon; one result row (plain types) per horizon.
 
     Args:
