@@ -93,13 +93,16 @@ def add_video_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("video")
     group.add_argument("--camera", choices=CAMERAS, default=default.camera,
                        help="chase (follows the quad, default) or overview (fixed, whole path)")
-    group.add_argument("--width", type=int, default=None, help=f"frame width [px] (default {default.width})")
-    group.add_argument("--height", type=int, default=None, help=f"frame height [px] (default {default.height})")
+    group.add_argument("--width", type=int, default=None,
+                       help=f"frame width [px] (default {default.width})")
+    group.add_argument("--height", type=int, default=None,
+                       help=f"frame height [px] (default {default.height})")
     group.add_argument("--fps", type=positive_float, default=default.fps, help="video frame rate [1/s]")
     group.add_argument("--crf", type=int, default=default.crf,
                        help=f"H.264 quality: lower is better and bigger (default {default.crf})")
     group.add_argument("--hd", action="store_true",
-                       help="1920x1080 with shadows, reflections and anti-aliasing (slower than real time on a CPU)")
+                       help="1920x1080 with shadows, reflections and anti-aliasing "
+                            "(slower than real time on a CPU)")
 
 
 def video_settings(args: argparse.Namespace):
@@ -123,8 +126,9 @@ class ProgressSink:
     def begin(self, info: dict) -> None:
         from tqdm import tqdm
 
+        fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]"
         self._bar = tqdm(total=round(self.duration, 2), unit="s", desc=self.desc, disable=None, leave=False,
-                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+                         bar_format=fmt)
 
     def record(self, step) -> None:
         self._bar.n = round(float(step.fine_t[-1]) if len(step.fine_t) else step.t, 2)
