@@ -23,10 +23,12 @@ silently). With N = 40 the set never binds on the letters path (the flown track 
 without it, ``MPCSettings(terminal_set=False)``); it does bind, and refuse, for steps beyond
 ~11 m from rest, which no 8 s horizon can settle under the tilt bound.
 
-The QP is built once (dense, proxsuite); per step only g and the bound vectors change, and each
-solve is warm-started from the previous one. A failed solve falls back to the rest of the
-previous plan (feasible for the model by construction), then to the saturated LQR law, and says
-so in the step's diagnostics.
+The QP is built once (dense, proxsuite) in the LQR-prestabilized input dU_k = -K dx_k + c_k, in
+which its Hessian is a multiple of the identity and its linear term zero (see
+``SubsystemMPC._condense``): per step only the bound vectors change, and each solve is
+warm-started from the previous one (skipped when c = 0 is feasible, which is then optimal). A
+failed solve falls back to the rest of the previous plan (feasible for the model by
+construction), then to the saturated LQR law, and says so in the step's diagnostics.
 """
 
 from __future__ import annotations
