@@ -67,7 +67,7 @@
       <site name="thrust3" pos="-0.2 0 0"/>
       <site name="thrust4" pos="0 -0.2 0"/>
 
-      <camera name="chase" mode="trackcom" pos="-3.2 -3.2 2.2" xyaxes="0.707 -0.707 0 0.35 0.35 0.87"/>
+      <camera name="chase" mode="trackcom" pos="-1.6 -1.6 1.1" xyaxes="0.707 -0.707 0 0.35 0.35 0.87"/>
     </body>
   </worldbody>
 
