@@ -59,6 +59,7 @@ COURSE_STATE_LIMITS = {"alpha": 0.035, "beta": 0.035}  # |angle| [rad]
 # Constraint rows whose bounds are this large count as absent.
 _INF = 1e20
 _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED
+_DUALITY_GAP_TOL = 1e-6  # [cost units], see SubsystemMPC._build_qp
 
 
 class InfeasibleStartError(QuadsimError):
@@ -324,15 +325,21 @@ class SubsystemMPC:
         qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         qp.settings.eps_abs, qp.settings.eps_rel = self.settings.eps_abs, 0.0
         qp.settings.max_iter = self.settings.max_iter
-        qp.settings.eps_duality_gap_abs, qp.settings.eps_duality_gap_rel = self.settings.eps_abs, 0.0
         # Only g = 0 and the bounds change between solves, so the previous (c, y) still has zero
         # primal and dual residuals while stale multipliers break complementarity: without the
-        # duality-gap test proxsuite stops after 0 iterations on the outdated plan.
+        # duality-gap test proxsuite stops after 0 iterations on the outdated plan. The gap is in
+        # cost units (x'Px ~ 1..100 here); 1e-6 is as tight as degenerate plans (many bounds
+        # active at once) reach, 1e-8 made such feasible QPs run out of iterations.
         qp.settings.check_duality_gap = True
+        qp.settings.eps_duality_gap_abs, qp.settings.eps_duality_gap_rel = _DUALITY_GAP_TOL, 0.0
         # proxsuite proves infeasibility slowly (0.2-5 s on the x subsystem): few inner
-        # iterations per outer one bound a failing solve to ~30 ms, while the hardest feasible
+        # iterations per outer one bound a failing solve to 20-60 ms, while the hardest feasible
         # problems met (a 11 m step from rest) still solve in ~50 iterations.
         qp.settings.max_iter_in = 10
+        # Its default infeasibility certificate (1e-4) also fires on feasible but nearly
+        # degenerate QPs (starts on the edge of the feasible set); a real infeasibility then
+        # ends at max_iter instead, bounded as above.
+        qp.settings.eps_primal_inf = 1e-9
         _, _, lo, hi = self._target_bounds(0.0, 0.0)
         if m:
             qp.init(self._H, np.zeros(N), None, None, self._G, lo, hi)
