@@ -206,6 +206,26 @@ def mpc_x(mpcs):
     return mpcs["x"]
 
 
+@seed(20191219)
+@settings(max_examples=150, deadline=None)
+@given(z_dot=st.floats(-4.0, 4.0), z=st.floats(-20.0, 20.0), r=st.floats(-3.0, 3.0), d=st.floats(-0.29, 0.19))
+def test_recursive_feasibility_under_a_known_disturbance(mpc_z, z_dot, z, r, d):
+    """The target's u_s = -d shifts the input bounds; the scaled terminal set keeps the guarantee."""
+    x = np.array([z_dot, z])
+    assume(mpc_z.is_feasible(x, r, d))
+    mpc_z.reset()
+    for _ in range(40):
+        sol = mpc_z.solve(x, r, d)
+        assert not sol.fallback, sol.status
+        assert -0.2 - 1e-9 <= sol.u <= 0.3 + 1e-9
+        x = mpc_z.A @ x + mpc_z.B[:, 0] * (sol.u + d)
+
+
+@pytest.fixture(scope="module")
+def mpc_z(mpcs):
+    return mpcs["z"]
+
+
 def test_random_starts_include_infeasible_ones(mpc_x, rng):
     """The property above is not vacuous: some drawn starts are feasible, some are not."""
     lows, highs = np.array([-0.3, -0.035, -1.5, -6.0]), np.array([0.3, 0.035, 1.5, 6.0])
