@@ -178,9 +178,9 @@ def test_render_cli_writes_a_still_and_a_video(flight, backend, tmp_path, capsys
 
 
 def test_bench_lists_the_logging_and_rendering_benchmarks():
-    from quadsim.cli import bench
+    from quadsim.cli import bench, common
 
-    assert {"render", "log"} <= set(bench.available())
+    assert {"render", "log"} <= set(common.collect(bench.BENCH_MODULES, "BENCHMARKS"))
 
 
 @pytest.mark.render

@@ -25,13 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadsim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"quadsim.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"quadsim.cli.{name}":
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(f"quadsim.cli.{name}").register(sub)
     return parser
 
 

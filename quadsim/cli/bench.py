@@ -8,23 +8,11 @@ Timings are wall-clock on whatever machine runs this: compare ratios measured in
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 
+from quadsim.cli import common
+
 BENCH_MODULES = ("quadsim.cli.bench_linear", "quadsim.cli.bench_nmpc", "quadsim.cli.bench_render")
-
-
-def available() -> dict:
-    benches: dict = {}
-    for name in BENCH_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue
-        benches.update(module.BENCHMARKS)
-    return benches
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,12 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadsim.cli import common
-
     # One BLAS/OpenMP thread: the numbers are per-core on a shared 2-core machine.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    benches = available()
+    benches = common.collect(BENCH_MODULES, "BENCHMARKS")
     if args.list:
         for name in benches:
             print(name)

@@ -75,14 +75,17 @@ def build_reference(args: argparse.Namespace):
 
 
 def build_controller(name: str, quad: Quad, args: argparse.Namespace):
+    """The controller ``name`` (imported only when asked for: casadi's solvers load slowly)."""
     module_name, factory = CONTROLLERS[name]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name == module_name:
-            raise QuadsimError(f"controller {name!r} is not available in this version") from None
-        raise
-    return getattr(module, factory)(quad, args)
+    return getattr(importlib.import_module(module_name), factory)(quad, args)
+
+
+def collect(module_names: tuple[str, ...], attribute: str) -> dict:
+    """Merge the dicts named ``attribute`` of the given modules (figure and benchmark tables)."""
+    merged: dict = {}
+    for name in module_names:
+        merged.update(getattr(importlib.import_module(name), attribute))
+    return merged
 
 
 def add_video_options(parser: argparse.ArgumentParser) -> None:

@@ -7,23 +7,11 @@ Figure makers live in the modules listed in FIGURE_MODULES; each exposes
 from __future__ import annotations
 
 import argparse
-import importlib
 from pathlib import Path
 
+from quadsim.cli import common
+
 FIGURE_MODULES = ("quadsim.cli.figures_linear", "quadsim.cli.figures_offset_free", "quadsim.cli.figures_nmpc")
-
-
-def available() -> dict:
-    figures: dict = {}
-    for name in FIGURE_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue
-        figures.update(module.FIGURES)
-    return figures
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    figures = available()
+    figures = common.collect(FIGURE_MODULES, "FIGURES")
     if args.list:
         for name in figures:
             print(name)
