@@ -44,7 +44,7 @@ from proxsuite import proxqp
 
 from controllers.invariant_set import Polytope, maximal_invariant_set
 from quadsim import state as S
-from quadsim.errors import QuadsimError
+from quadsim.errors import InfeasibleError, QuadsimError
 from quadsim.quad import Quad, Subsystem
 from quadsim.runner import Command, Diagnostics, WallClock
 
@@ -66,7 +66,7 @@ class InfeasibleStartError(QuadsimError):
     """The MPC has no feasible plan from the start state."""
 
 
-class InfeasibleTargetError(QuadsimError):
+class InfeasibleTargetError(InfeasibleError):
     """The reference's steady state violates a bound (e.g. a payload too heavy for v_z <= 0.3)."""
 
 

@@ -11,3 +11,10 @@ class ModelError(QuadsimError):
 
 class TrimError(QuadsimError):
     """No hover equilibrium exists for the given parameters."""
+
+
+class InfeasibleError(QuadsimError):
+    """A controller cannot meet its constraints (e.g. the steady state needs more thrust than allowed).
+
+    The runner ends the run with status ``infeasible`` instead of flying on into the ground.
+    """

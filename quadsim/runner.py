@@ -10,6 +10,7 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 
 from quadsim import state as S
+from quadsim.errors import InfeasibleError
 from quadsim.references import distance_to_polyline
 
 TILT_LIMIT = 0.035  # |alpha|, |beta| bound of the linear controllers [rad]
@@ -22,6 +23,7 @@ class RunStatus(str, enum.Enum):
     CRASH = "crash"
     NAN_VALUE = "nan"
     INTERRUPTED = "interrupted"
+    INFEASIBLE = "infeasible"
     CONTROLLER_ERROR = "controller_error"
 
     @property
@@ -31,6 +33,7 @@ class RunStatus(str, enum.Enum):
             "crash": "hit the ground",
             "nan": "the state became non-finite",
             "interrupted": "stopped by the user",
+            "infeasible": "the controller cannot meet its constraints",
             "controller_error": "the controller raised an error",
         }[self.value]
 
@@ -229,6 +232,9 @@ def simulate(
             x, ref = x_log[-1], ref_log[-1]
             try:
                 command = controller.step(x, ref, t)
+            except InfeasibleError as exc:
+                status, reason = RunStatus.INFEASIBLE, f"{exc} (at t = {t:.1f} s)"
+                break
             except Exception as exc:  # a controller bug must not lose the flight so far
                 status, reason = RunStatus.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
                 break

@@ -108,7 +108,7 @@ def test_a_payload_too_heavy_for_the_input_bounds_is_reported(quad):
     # 4 kg needs v_z = 4 * 9.81 / 112 = 0.35 > 0.3 to hover.
     plant = make_plant("mujoco", disturbance=Disturbance(payload=4.0))
     run = simulate(plant, OffsetFreeMPC(quad), HOLD, duration=20.0, x0=START)
-    assert run.status is RunStatus.CONTROLLER_ERROR
+    assert run.status is RunStatus.INFEASIBLE
     assert "cannot hold the reference" in run.reason and "payload too heavy" in run.reason
     assert run.t[-1] < 5.0  # stopped within seconds, long before the 3 m drop to the floor
     assert any(d.status.startswith("z: infeasible target") for d in run.diagnostics)
