@@ -239,6 +239,10 @@ def simulate(
                 status, reason = RunStatus.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
                 break
             u = np.asarray(command.u, dtype=float)
+            if u.shape != (S.NU,) or not np.all(np.isfinite(u)):
+                # Never hand such a command to the physics: MuJoCo would reset itself silently.
+                status, reason = RunStatus.NAN_VALUE, f"the controller returned thrusts {u} at t = {t:.1f} s"
+                break
             u_applied = plant.applied(u)
             x_next = plant.step(u, ts)
             tr_t, tr_x = plant.trace

@@ -63,6 +63,13 @@ def test_controller_errors_and_interrupts_keep_the_flight_so_far(mj_model):
     assert run.status is RunStatus.INTERRUPTED and len(run.u) == 3
 
 
+def test_a_non_finite_command_ends_the_run_before_it_reaches_the_physics(mj_model):
+    run = simulate(MujocoPlant(mj_model), _Const(np.array([0.7, np.nan, 0.7, 0.7])), ConstantReference(),
+                   duration=1.0)
+    assert run.status is RunStatus.NAN_VALUE and "thrusts" in run.reason
+    assert len(run.u) == 0 and np.all(np.isfinite(run.x))
+
+
 def test_ts_must_be_a_multiple_of_the_physics_step(mj_model):
     with pytest.raises(ValueError, match="whole multiple"):
         simulate(MujocoPlant(mj_model), _Const(U_TRIM), ConstantReference(), ts=0.123, duration=1.0)
