@@ -81,6 +81,12 @@ def _substeps(dt: float, step: float, what: str) -> int:
     return n
 
 
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
 class MujocoPlant:
     """The high-fidelity plant: MuJoCo integrates the MJCF with the thrusts held.
 
@@ -148,8 +154,11 @@ class MujocoPlant:
             states.append(self.state())
         self._trace = (np.asarray(times), np.asarray(states))
         x = states[-1]
-        if not np.all(np.isfinite(x)):
-            self._fault = "nan: the physics state became non-finite"
+        unstable = [w for w in _INSTABILITY_WARNINGS if self.data.warning[w].number > 0]
+        if unstable or not np.all(np.isfinite(x)):
+            # MuJoCo resets itself on these instead of propagating NaN: report, don't fly on.
+            names = ", ".join(mujoco.mjtWarning(w).name for w in unstable) or "non-finite state"
+            self._fault = f"nan: the physics became unstable ({names})"
         elif self.data.ncon > 0:
             self._fault = f"crash: contact with the ground at z = {x[S.Z]:.2f} m"
         return x
@@ -220,6 +229,10 @@ class AnalyticPlant:
         if dt <= 0:
             raise ValueError(f"step length must be > 0 s, got {dt}")
         u_applied = self.applied(u)
+        if not (np.all(np.isfinite(u_applied)) and np.all(np.isfinite(self._x))):
+            # An adaptive integrator would shrink its step forever on NaN: fail at once.
+            self._fault = "nan: non-finite thrusts or state"
+            return self._x.copy()
         n = max(1, round(dt / self.sample_dt))
         t_eval = np.linspace(0.0, dt, n + 1)
         sol = scipy.integrate.solve_ivp(

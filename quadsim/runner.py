@@ -261,6 +261,9 @@ def simulate(
             if fault:
                 status = RunStatus.NAN_VALUE if fault.startswith("nan") else RunStatus.CRASH
                 reason = f"{fault} at t = {(k + 1) * ts:.1f} s"
+                if command.diagnostics.status != "solved":
+                    # The controller's own word often explains the fault (an infeasible target).
+                    reason += f"; the controller reported: {command.diagnostics.status}"
                 break
     except KeyboardInterrupt:
         status, reason = RunStatus.INTERRUPTED, f"interrupted at t = {len(u_log) * ts:.1f} s"

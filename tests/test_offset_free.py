@@ -114,6 +114,15 @@ def test_a_payload_too_heavy_for_the_input_bounds_is_reported(quad):
     assert any(d.status.startswith("z: infeasible target") for d in run.diagnostics)
 
 
+def test_a_payload_too_heavy_to_lift_at_all_is_reported_when_it_falls(quad):
+    # 10 kg: 18 kg in all needs 176.6 of thrust, the rotors give at most 168; it falls before
+    # the estimate can settle, and the crash says why.
+    plant = make_plant("mujoco", disturbance=Disturbance(payload=10.0))
+    run = simulate(plant, OffsetFreeMPC(quad), HOLD, duration=20.0, x0=START)
+    assert run.status in (RunStatus.CRASH, RunStatus.INFEASIBLE)
+    assert "infeasible target" in run.reason
+
+
 def test_offset_free_flies_the_path_under_the_bias(quad):
     run = simulate(make_plant("mujoco", disturbance=Disturbance(bias=-0.1)), OffsetFreeMPC(quad), LettersPath(),
                    duration=50.0)

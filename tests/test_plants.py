@@ -99,3 +99,12 @@ def test_bad_disturbances_are_refused():
         Disturbance(payload=-1.0)
     with pytest.raises(ValueError, match="bias"):
         Disturbance(bias=float("nan"))
+
+
+@pytest.mark.parametrize("name", ["mujoco", "analytic"])
+def test_a_non_finite_command_is_a_fault_not_a_silent_reset_or_a_hang(mj_model, name, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working folder
+    plant = make_plant(name, model=mj_model)
+    plant.reset(np.zeros(12))
+    plant.step(np.array([0.7, np.nan, 0.7, 0.7]), 0.2)
+    assert plant.fault() and plant.fault().startswith("nan")
