@@ -211,7 +211,8 @@ class McapSink:
         self._write("/run/status", log_time(t_end), {
             "t": t_end, "status": run.status.value, "reason": run.reason, "steps": k,
             "final_ref": None if run.final_ref is None else floats(run.final_ref),
-            "path_xy": None if run.path_xy is None else floats(run.path_xy), "summary": summary,
+            "path_xy": None if run.path_xy is None else floats(run.path_xy), "path_tf": run.path_tf,
+            "summary": summary,
         })
         self._writer.add_metadata(RESULT_METADATA, {key: json.dumps(v) for key, v in summary.items()})
         self._writer.finish()
@@ -403,11 +404,13 @@ def _assemble(messages: dict[str, list[dict]], meta: dict) -> Run:
         status, reason = RunStatus(end["status"]), end["reason"]
         final_ref = None if end["final_ref"] is None else _array(end["final_ref"])
         path_xy = None if end["path_xy"] is None else _array(end["path_xy"])
+        path_tf = end.get("path_tf")
     else:
         t_end = float(t[-1]) if len(t) else 0.0
         status = RunStatus.INTERRUPTED
         reason = f"the log ends at t = {t_end:.2f} s without the run's end (truncated or corrupted)"
         path_xy = None if reference is None or reference.path_xy is None else _array(reference.path_xy)
+        path_tf = getattr(reference, "tf", None) if path_xy is not None else None
         final_ref = None
         if reference is not None:
             final_ref = _array(getattr(reference, "final", reference(info.get("duration", t_end))))
@@ -424,6 +427,7 @@ def _assemble(messages: dict[str, list[dict]], meta: dict) -> Run:
         reason=reason,
         ts=float(meta.get("ts") or info.get("ts", 0.2)),
         path_xy=path_xy,
+        path_tf=path_tf,
         final_ref=final_ref,
         info=info,
     )

@@ -67,7 +67,9 @@ QUADSIM_SCHEMAS: dict[str, dict] = {
     "quadsim.RunStatus": _schema("quadsim.RunStatus", {
         "t": _TIME_S, "status": {"enum": [s.value for s in RunStatus]}, "reason": {"type": "string"},
         "steps": {"type": "integer"}, "final_ref": _vector(4, "final reference", nullable=True),
-        "path_xy": {"description": "reference polyline (m, 2) [m] or null"}, "summary": {"type": "object"},
+        "path_xy": {"description": "reference polyline (m, 2) [m] or null"},
+        "path_tf": {"type": ["number", "null"], "description": "end of the path [s]; distances cover [0, path_tf]"},
+        "summary": {"type": "object"},
     }),
 }
 

@@ -110,6 +110,8 @@ class Run:
     Shapes: K control steps; ``t``, ``x``, ``ref`` have K + 1 rows (the state at each control
     instant, the last one after the final step); ``u``, ``u_applied`` and ``diagnostics`` have
     K rows (what was held over [t_k, t_k+1)). ``fine_t``/``fine_x`` are physics-rate samples.
+    ``path_xy`` is the reference polyline and ``path_tf`` the time the path ends, for
+    path-following measures (both None without a path).
     """
 
     t: np.ndarray
@@ -124,6 +126,7 @@ class Run:
     reason: str = ""
     ts: float = 0.2
     path_xy: np.ndarray | None = None
+    path_tf: float | None = None
     final_ref: np.ndarray | None = None
     info: dict = dataclasses.field(default_factory=dict)
 
@@ -144,13 +147,24 @@ class Run:
         return np.array([d.d_hat for d in self.diagnostics])
 
     def path_distance(self) -> np.ndarray | None:
-        """Distance of the flown x-y track (fine samples) to the reference polyline [m]."""
+        """Distance of the flown x-y track (fine samples up to ``path_tf``) to the polyline [m].
+
+        Samples after the path's end are left out: hovering at the last corner would otherwise
+        make a longer run read as better tracking.
+        """
         if self.path_xy is None:
             return None
-        return distance_to_polyline(self.fine_x[:, [S.X, S.Y]], np.asarray(self.path_xy))
+        flown = self.fine_x if self.path_tf is None else self.fine_x[self.fine_t <= self.path_tf + 1e-9]
+        return distance_to_polyline(flown[:, [S.X, S.Y]], np.asarray(self.path_xy))
 
     def summary(self) -> dict[str, Any]:
-        """Headline numbers of the run (all plain Python types, JSON-ready)."""
+        """Headline numbers of the run (all plain Python types, JSON-ready).
+
+        ``max_tilt_rad`` is the largest |alpha| or |beta| over the physics-rate samples;
+        ``tilt_violations`` counts the control instants (where the linear MPC imposes its bound)
+        at which |alpha| or |beta| exceeds 0.035 rad. ``path_rmse_m``/``path_max_m`` measure the
+        distance of the flown x-y track to the letters over [0, Tf].
+        """
         tilt = np.abs(self.x[:, [S.ALPHA, S.BETA]]) if len(self.x) else np.zeros((0, 2))
         fine_tilt = np.abs(self.fine_x[:, [S.ALPHA, S.BETA]])
         solve = self.solve_ms
@@ -283,6 +297,7 @@ def simulate(
         reason=reason,
         ts=ts,
         path_xy=getattr(reference, "path_xy", None),
+        path_tf=getattr(reference, "tf", None),
         final_ref=np.asarray(getattr(reference, "final", reference(duration)), dtype=float),
         info=info,
     )
