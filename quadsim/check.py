@@ -121,10 +121,10 @@ def semi_implicit_euler_step(x, u, params, dt: float):
     series: dt |omega| is tiny here and the series stays differentiable at omega = 0.
     """
     xdot = dynamics(x, u, params, "rigid")
-    omega = x[0:3] + dt * xdot[0:3]
-    vel = x[6:9] + dt * xdot[6:9]
-    pos = x[9:12] + dt * vel
-    a, b, g = x[3], x[4], x[5]
+    omega = x[S.OMEGA] + dt * xdot[S.OMEGA]
+    vel = x[S.VEL] + dt * xdot[S.VEL]
+    pos = x[S.POS] + dt * vel
+    a, b, g = x[S.ALPHA], x[S.BETA], x[S.GAMMA]
     rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, ca.cos(a), -ca.sin(a)), ca.horzcat(0, ca.sin(a), ca.cos(a)))
     ry = ca.vertcat(ca.horzcat(ca.cos(b), 0, ca.sin(b)), ca.horzcat(0, 1, 0), ca.horzcat(-ca.sin(b), 0, ca.cos(b)))
     rz = ca.vertcat(ca.horzcat(ca.cos(g), -ca.sin(g), 0), ca.horzcat(ca.sin(g), ca.cos(g), 0), ca.horzcat(0, 0, 1))

@@ -19,6 +19,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from quadsim import state as S
 from quadsim.params import QuadParams
 
 Kinematics = Literal["course", "rigid"]
@@ -57,9 +58,9 @@ def dynamics(x, u, params: QuadParams, kinematics: Kinematics = "course"):
         x = np.asarray(x, dtype=float)
         u = np.clip(np.asarray(u, dtype=float), params.u_min, params.u_max)
 
-    omega = x[0:3]
-    alpha, beta, gamma = x[3], x[4], x[5]
-    vel = x[6:9]
+    omega = x[S.OMEGA]
+    alpha, beta, gamma = x[S.ALPHA], x[S.BETA], x[S.GAMMA]
+    vel = x[S.VEL]
 
     wrench = lib.matvec(params.input_map, u)  # (F, M_alpha, M_beta, M_gamma)
     force, moment = wrench[0], wrench[1:4]
