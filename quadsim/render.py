@@ -357,9 +357,16 @@ def render_run(run: Run, out: str | Path, *, model: mujoco.MjModel | None = None
 
 def render_still(run: Run, out: str | Path, t: float, *, model: mujoco.MjModel | None = None,
                  settings: VideoSettings = VideoSettings()) -> Path:
-    """Render the frame at time t [s] to a PNG file."""
+    """Render the frame at time t [s] to a PNG file.
+
+    Raises:
+        ValueError: when t lies outside the flight [fine_t[0], fine_t[-1]].
+    """
     from PIL import Image
 
+    start, end = float(run.fine_t[0]), float(run.fine_t[-1])
+    if not start <= t <= end:
+        raise ValueError(f"--at {t:g} s is outside the flight ({start:g} to {end:g} s); pick a time inside it")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     drawer = FrameRenderer(run, model if model is not None else load_model(DEFAULT_SCENE), settings)

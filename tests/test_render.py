@@ -193,3 +193,15 @@ def test_the_backend_works_in_this_process_after_mujoco_was_imported(backend):
     with mujoco.Renderer(model, 8, 8) as renderer:
         renderer.update_scene(mujoco.MjData(model))
         assert renderer.render().shape == (8, 8, 3)
+
+
+@pytest.mark.render
+def test_a_still_outside_the_flight_is_refused(backend, tmp_path, capsys):
+    from quadsim import cli
+
+    log = tmp_path / "hover.mcap"
+    assert cli.main(["fly", "--reference", "hover", "--duration", "0.4", "--no-video", "--log", str(log)]) == 0
+    for at in ("-1", "5"):
+        assert cli.main(["render", str(log), "--at", at, "-o", str(tmp_path / "x.png")]) == 2
+        assert "outside the flight" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
