@@ -67,6 +67,8 @@ def build_reference(args: argparse.Namespace):
     if args.start is not None:
         start[[S.X, S.Y, S.Z, S.GAMMA]] = args.start
     if args.reference == "mpc":
+        if args.target is not None:
+            raise QuadsimError("--target applies to --reference hover or step; the letters path has its own targets")
         return LettersPath(tf=args.tf), start
     target = tuple(args.target) if args.target is not None else (0.0, 0.0, 0.0, 0.0)
     if args.reference == "hover" and args.start is None:
