@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from quadsim.errors import QuadsimError
@@ -33,10 +34,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except QuadsimError as exc:
-        print(f"quadsim: error: {exc}", file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError) as exc:
+    except (QuadsimError, ValueError, FileNotFoundError) as exc:
+        # Settings are validated where they are built and raise ValueError with the fix in the
+        # message; QUADSIM_DEBUG=1 shows the traceback when one is a bug rather than a mistake.
+        if os.environ.get("QUADSIM_DEBUG"):
+            raise
         print(f"quadsim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
