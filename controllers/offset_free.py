@@ -18,7 +18,8 @@ import argparse
 import numpy as np
 import scipy.signal
 
-from controllers.linear_mpc import MergedLinearMPC, MPCSettings
+from controllers.linear_mpc import MergedLinearMPC
+from controllers.subsystem_mpc import MPCSettings
 from quadsim.quad import Quad, Subsystem
 from quadsim.runner import Command
 

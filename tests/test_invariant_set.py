@@ -7,7 +7,7 @@ import pytest
 import scipy.optimize
 
 from controllers.invariant_set import Polytope, maximal_invariant_set
-from controllers.linear_mpc import SubsystemMPC
+from controllers.subsystem_mpc import SubsystemMPC
 
 BOX = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))  # |x1|, |x2| <= 1
 

@@ -9,14 +9,8 @@ import scipy.linalg
 from hypothesis import assume, given, seed, settings
 from hypothesis import strategies as st
 
-from controllers.linear_mpc import (
-    InfeasibleStartError,
-    Limits,
-    MergedLinearMPC,
-    MPCSettings,
-    SubsystemMPC,
-    closed_loop,
-)
+from controllers.linear_mpc import InfeasibleStartError, MergedLinearMPC
+from controllers.subsystem_mpc import Limits, MPCSettings, SubsystemMPC, closed_loop
 from quadsim import state as S
 from quadsim.plants import make_plant
 from quadsim.references import LettersPath

@@ -15,7 +15,7 @@ Measured over REPEATS fresh 40 s flights (200 control steps each):
 subsystem states of every control step of one MuJoCo path flight are recorded, then each peer
 solves exactly those problems in sequence (warm-started from its previous solve, as in flight):
 
-- ``ours``: :class:`~controllers.linear_mpc.SubsystemMPC` (LQR-prestabilized condensed QP).
+- ``ours``: :class:`~controllers.subsystem_mpc.SubsystemMPC` (LQR-prestabilized condensed QP).
 - ``textbook condensed, proxsuite``: the usual condensed QP in the inputs (H = Gamma' Q Gamma + R,
   g = F dx0 every step, the input bounds as proxsuite box constraints), same constraints and
   tolerance, warm-started from the previous result, duality-gap check on.
@@ -40,7 +40,8 @@ import scipy.linalg
 import scipy.sparse as sp
 from proxsuite import proxqp
 
-from controllers.linear_mpc import MergedLinearMPC, SubsystemMPC
+from controllers.linear_mpc import MergedLinearMPC
+from controllers.subsystem_mpc import SubsystemMPC
 from quadsim.plants import make_plant
 from quadsim.quad import Quad
 from quadsim.references import LettersPath

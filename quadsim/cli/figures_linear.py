@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from controllers.linear_mpc import MergedLinearMPC, MPCSettings, SubsystemMPC, closed_loop
+from controllers.linear_mpc import MergedLinearMPC
+from controllers.subsystem_mpc import MPCSettings, SubsystemMPC, closed_loop
 from quadsim import plots
 from quadsim.plants import make_plant
 from quadsim.quad import Quad
