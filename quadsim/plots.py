@@ -73,27 +73,51 @@ def path_3d(run: Run, ax: Axes | None = None, *, label: str = "flown", predicted
     return ax
 
 
+def _tracks_xy(ax: Axes, runs: Mapping[str, Run], styles: Mapping[str, Mapping]) -> None:
+    """Reference polyline (the first run's) and each run's x-y track, with labels, grid, equal axes."""
+    first = next(iter(runs.values()))
+    if first.path_xy is not None:
+        path = np.asarray(first.path_xy)
+        ax.plot(path[:, 0], path[:, 1], marker="o", markersize=3, label="reference path", **_REF_STYLE)
+    else:
+        ax.plot(first.ref[:, 0], first.ref[:, 1], marker="o", markersize=3, label="reference", **_REF_STYLE)
+    for label, run in runs.items():
+        ax.plot(run.fine_x[:, S.X], run.fine_x[:, S.Y], label=label, **styles.get(label, {}))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+
+
 def top_view(run: Run, ax: Axes | None = None, *, label: str = "flown") -> Axes:
     """The flown x-y track seen from above, over the reference polyline (the letters) if any."""
     if ax is None:
         ax = Figure(figsize=(8, 3.6)).add_subplot()
-    if run.path_xy is not None:
-        path = np.asarray(run.path_xy)
-        ax.plot(path[:, 0], path[:, 1], marker="o", markersize=3, label="reference path", **_REF_STYLE)
-    else:
-        ax.plot(run.ref[:, 0], run.ref[:, 1], marker="o", markersize=3, label="reference", **_REF_STYLE)
+    _tracks_xy(ax, {label: run}, {label: {"color": "tab:blue", "linewidth": 1.6}})
     x = run.fine_x
-    ax.plot(x[:, S.X], x[:, S.Y], color="tab:blue", linewidth=1.6, label=label)
     ax.plot(x[0, S.X], x[0, S.Y], "s", color="tab:green", label="start")
     ax.plot(x[-1, S.X], x[-1, S.Y], "*", color="tab:red", markersize=10, label="end")
     dist = run.path_distance()
     if dist is not None and dist.size:
         ax.set_title(f"distance to the path: RMSE {np.sqrt(np.mean(dist ** 2)) * 100:.1f} cm, "
                      f"max {dist.max() * 100:.1f} cm", fontsize=10)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return ax
+
+
+def tracks_top_view(runs: Mapping[str, Run], ax: Axes | None = None, *,
+                    styles: Mapping[str, Mapping] | None = None) -> Axes:
+    """Several flights' x-y tracks seen from above, over the first one's reference polyline.
+
+    Args:
+        runs: legend label -> run; they should share one reference (the first one's is drawn).
+        ax: axes to draw into (default: a new figure's).
+        styles: label -> matplotlib line keywords for that track (color, linewidth, ...);
+            tracks without one take the colour cycle.
+    """
+    if ax is None:
+        ax = Figure(figsize=(8, 3.6)).add_subplot()
+    _tracks_xy(ax, runs, styles or {})
     ax.legend(loc="best", fontsize=8)
     return ax
 

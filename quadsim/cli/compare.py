@@ -19,8 +19,7 @@ import mujoco
 import numpy as np
 from matplotlib.figure import Figure
 
-from quadsim import compare
-from quadsim import state as S
+from quadsim import compare, plots
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
 from quadsim.log import read_log
@@ -31,6 +30,7 @@ from quadsim.references import LettersPath
 from quadsim.runner import TILT_LIMIT, Run, simulate
 
 DEFAULT_OUT = Path("renders/compare")
+DPI = 110
 PREDICTION_STEPS = (1, 5, 10, 20, 40)
 
 
@@ -290,11 +290,6 @@ def _plot_all(result: dict, out: Path) -> list[Path]:
     return paths
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    return path
-
-
 def _plot_open_loop(ol: compare.OpenLoop, path: Path) -> Path:
     fig = Figure(figsize=(9, 6), layout="constrained")
     ax_p, ax_a = fig.subplots(2, 1, sharex=True)
@@ -310,7 +305,7 @@ def _plot_open_loop(ol: compare.OpenLoop, path: Path) -> Path:
     ax_a.set_xlabel("t [s]")
     ax_p.legend()
     ax_p.set_title(f"Open loop: {ol.source}")
-    return _save(fig, path)
+    return plots.save(fig, path, dpi=DPI)
 
 
 def _plot_predictions(plans: dict, models: dict, path: Path) -> Path:
@@ -331,7 +326,7 @@ def _plot_predictions(plans: dict, models: dict, path: Path) -> Path:
     ax_plan.set_ylabel("median |predicted - flown position| [m]")
     ax_plan.set_title("the controllers' own plans (model + re-planning)", fontsize=10)
     ax_model.set_title("the models fed the flown thrusts (model alone)", fontsize=10)
-    return _save(fig, path)
+    return plots.save(fig, path, dpi=DPI)
 
 
 def _plot_tracks(runs: dict, path: Path) -> Path:
@@ -339,18 +334,11 @@ def _plot_tracks(runs: dict, path: Path) -> Path:
     fig = Figure(figsize=(9, 0.4 + 2.6 * len(controllers)), layout="constrained")
     axes = np.atleast_1d(fig.subplots(len(controllers), 1, sharex=True))
     for ax, c in zip(axes, controllers, strict=True):
-        path_xy = next(r.path_xy for (cc, _), r in runs.items() if cc == c)
-        if path_xy is not None:
-            ax.plot(*np.asarray(path_xy).T, color="0.6", lw=3, label="path")
-        for (cc, p), r in runs.items():
-            if cc == c:
-                ax.plot(r.fine_x[:, S.X], r.fine_x[:, S.Y], lw=1, label=p)
+        plots.tracks_top_view({p: r for (cc, p), r in runs.items() if cc == c}, ax)
         ax.set_title(c, fontsize=10)
-        ax.set_aspect("equal")
-        ax.set_ylabel("y [m]")
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    axes[-1].set_xlabel("x [m]")
-    return _save(fig, path)
+        ax.label_outer()
+    return plots.save(fig, path, dpi=DPI)
 
 
 def _plot_sweep(sw: compare.AttitudeSweep, path: Path) -> Path:
@@ -378,4 +366,4 @@ def _plot_sweep(sw: compare.AttitudeSweep, path: Path) -> Path:
     ax_r.set_title("course theta_dot = omega vs exact Euler rates (0 rad/s: exact)", fontsize=10)
     ax_a.legend(fontsize=7, ncol=2)
     ax_r.legend(fontsize=8)
-    return _save(fig, path)
+    return plots.save(fig, path, dpi=DPI)
