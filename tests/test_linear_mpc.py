@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -180,24 +182,41 @@ def test_a_target_beyond_the_input_bounds_is_reported_not_tracked(mpcs):
 
 # ---- recursive feasibility --------------------------------------------------------------------
 
+class _Starts(NamedTuple):
+    """Where a subsystem's random starts are drawn, and the course's bounds its loop must keep."""
+
+    half_width: tuple[float, ...]  # start box |x_i| <= half_width[i], in the subsystem's state order
+    r_max: float  # |reference| [m or rad]
+    v_range: tuple[float, float]  # input bounds (deviation from trim)
+    tilt: tuple[str, float] | None  # bounded tilt state and its bound [rad]
+
+
+# Boxes sized so that roughly half (x, y, yaw) to a third (z) of the uniform draws are infeasible:
+# z has no state bound and an 8 s horizon, so only starts tens of metres or m/s away are.
+STARTS = {
+    "x": _Starts((0.3, 0.035, 1.5, 6.0), 3.0, (-0.3, 0.3), ("beta", 0.035)),
+    "y": _Starts((0.3, 0.035, 1.5, 6.0), 3.0, (-0.3, 0.3), ("alpha", 0.035)),
+    "z": _Starts((16.0, 80.0), 3.0, (-0.2, 0.3), None),
+    "yaw": _Starts((4.0, 20.0), np.pi, (-0.2, 0.2), None),
+}
+
+
+@pytest.mark.parametrize("name", list(STARTS))
 @seed(20191219)
-@settings(max_examples=200, deadline=None)  # 200 feasible starts: infeasible draws do not count
-@given(
-    beta_dot=st.floats(-0.3, 0.3), beta=st.floats(-0.035, 0.035), x_dot=st.floats(-1.5, 1.5),
-    x=st.floats(-6.0, 6.0), r=st.floats(-3.0, 3.0),
-)
-def test_recursive_feasibility_from_random_feasible_starts(mpc_x, beta_dot, beta, x_dot, x, r):
-    x0 = np.array([beta_dot, beta, x_dot, x])
-    assume(mpc_x.is_feasible(x0, r))  # the claim is for starts whose first QP is feasible
-    xs, u, sols = closed_loop(mpc_x, x0, r=r, steps=40)
+@settings(max_examples=100, deadline=None)  # 100 feasible starts each: infeasible draws do not count
+@given(data=st.data())
+def test_recursive_feasibility_from_random_feasible_starts(mpcs, name, data):
+    mpc, starts = mpcs[name], STARTS[name]
+    x0 = np.array(data.draw(st.tuples(*(st.floats(-h, h) for h in starts.half_width)), label="x0"))
+    r = data.draw(st.floats(-starts.r_max, starts.r_max), label="r")
+    assume(mpc.is_feasible(x0, r))  # the claim is for starts whose first QP is feasible
+    xs, u, sols = closed_loop(mpc, x0, r=r, steps=40)
     assert not any(s.fallback for s in sols), [s.status for s in sols if s.fallback][:1]
-    assert np.abs(xs[:, 1]).max() <= 0.035 + 1e-6
-    assert np.abs(u).max() <= 0.3 + 1e-9
-
-
-@pytest.fixture(scope="module")
-def mpc_x(mpcs):
-    return mpcs["x"]
+    v_min, v_max = starts.v_range
+    assert v_min - 1e-9 <= u.min() and u.max() <= v_max + 1e-9
+    if starts.tilt is not None:
+        state, bound = starts.tilt
+        assert np.abs(xs[:, mpc.sub.state_names.index(state)]).max() <= bound + 1e-6
 
 
 @seed(20191219)
@@ -220,10 +239,11 @@ def mpc_z(mpcs):
     return mpcs["z"]
 
 
-def test_random_starts_include_infeasible_ones(mpc_x, rng):
+@pytest.mark.parametrize("name", list(STARTS))
+def test_random_starts_include_infeasible_ones(mpcs, name, rng):
     """The property above is not vacuous: some drawn starts are feasible, some are not."""
-    lows, highs = np.array([-0.3, -0.035, -1.5, -6.0]), np.array([0.3, 0.035, 1.5, 6.0])
-    feasible = [mpc_x.is_feasible(x0, 0.0) for x0 in rng.uniform(lows, highs, size=(60, 4))]
+    highs = np.array(STARTS[name].half_width)
+    feasible = [mpcs[name].is_feasible(x0, 0.0) for x0 in rng.uniform(-highs, highs, size=(60, len(highs)))]
     assert 5 < sum(feasible) < 55
 
 
