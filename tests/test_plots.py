@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -70,3 +72,12 @@ def test_compare_figure_adds_the_disturbance_panel(run):
 def test_save_writes_a_png(run, tmp_path):
     path = plots.save(plots.path_figure(run), tmp_path / "sub" / "path.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_tracks_top_view_draws_the_reference_once_and_every_track_styled(run):
+    shifted = dataclasses.replace(run, fine_x=run.fine_x + 0.1)
+    ax = plots.tracks_top_view({"a": run, "b": shifted}, styles={"b": {"color": "C3", "linewidth": 0.5}})
+    assert _labels(ax) == ["reference path", "a", "b"]
+    track = ax.get_lines()[2]
+    np.testing.assert_allclose(track.get_xdata(), shifted.fine_x[:, S.X])
+    assert track.get_linewidth() == 0.5 and ax.get_legend() is not None

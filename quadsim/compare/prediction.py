@@ -88,6 +88,12 @@ def _none(v: float) -> float | None:
     return None if np.isnan(v) else float(v)
 
 
+def _pose_error(predicted: np.ndarray, flown: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position distance (n,) [m] and rotation angle (n,) [rad] between 12-states (n, 12)."""
+    return (np.linalg.norm(predicted[:, S.POS] - flown[:, S.POS], axis=1),
+            rotation_angle(predicted[:, S.ANGLES], flown[:, S.ANGLES]))
+
+
 def prediction_error(run: Run) -> PredictionError:
     """Error of each step's predicted trajectory (``Diagnostics.predicted``) against ``run.x``.
 
@@ -111,8 +117,7 @@ def prediction_error(run: Run) -> PredictionError:
             continue
         n = min(len(pred), len(run.x) - k)
         flown, pred = run.x[k:k + n], np.asarray(pred)[:n]
-        position[k, :n] = np.linalg.norm(pred[:, S.POS] - flown[:, S.POS], axis=1)
-        attitude[k, :n] = rotation_angle(pred[:, S.ANGLES], flown[:, S.ANGLES])
+        position[k, :n], attitude[k, :n] = _pose_error(pred, flown)
     return PredictionError(ts=run.ts, position=position, attitude=attitude)
 
 
@@ -163,7 +168,6 @@ def model_error(run: Run, step: StepModel, *, horizon: int = 40) -> PredictionEr
         n = steps - j + 1
         x = step(x[:n], run.u_applied[j - 1:j - 1 + n])
         flown = run.x[j:j + n]
-        position[:n, j] = np.linalg.norm(x[:, S.POS] - flown[:, S.POS], axis=1)
-        attitude[:n, j] = rotation_angle(x[:, S.ANGLES], flown[:, S.ANGLES])
+        position[:n, j], attitude[:n, j] = _pose_error(x, flown)
     return PredictionError(ts=run.ts, position=position, attitude=attitude)
 
