@@ -55,6 +55,23 @@ def add_plant_options(parser: argparse.ArgumentParser) -> None:
                         help="extra mass carried at the centre of mass [kg]")
 
 
+def add_controller_options(parser: argparse.ArgumentParser) -> None:
+    """Timing and controller settings, shared by every command that flies a controller."""
+    parser.add_argument("--tf", type=positive_float, default=40.0, help="path duration Tf [s]")
+    parser.add_argument("--ts", type=positive_float, default=0.2,
+                        help="control period [s], a multiple of MuJoCo's 5 ms step")
+    parser.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
+    parser.add_argument("--poles", nargs=3, type=finite_float, default=None, metavar=("P1", "P2", "P3"),
+                        help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
+    parser.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
+    parser.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
+                        help="attitude kinematics of the NMPC's prediction model")
+    parser.add_argument("--tilt-limit", type=positive_float, default=None, metavar="RAD",
+                        help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
+    parser.add_argument("--nmpc-compile", action="store_true",
+                        help="NMPC fast path: compile its model with gcc (cached in ~/.cache/quadsim)")
+
+
 def build_plant(args: argparse.Namespace):
     if args.payload < 0:
         raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")

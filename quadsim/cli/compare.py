@@ -47,15 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plants to fly them on: mujoco, analytic (the course model), rigid (default: all)")
     p.add_argument("--duration", type=common.positive_float, default=None,
                    help="seconds of each closed-loop flight (default: the path's Tf)")
-    p.add_argument("--tf", type=common.positive_float, default=40.0, help="path duration Tf [s]")
-    p.add_argument("--ts", type=common.positive_float, default=0.2,
-                   help="control period [s], a multiple of MuJoCo's 5 ms step")
-    p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
-    p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
-    p.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
-                   help="attitude kinematics of the NMPC's prediction model")
-    p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
-                   help="NMPC: soft limit on |roll| and |pitch| (default none)")
+    common.add_controller_options(p)
     p.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
     p.add_argument("--bias", type=common.finite_float, default=0.0,
                    help="thrust bias on every rotor of the closed-loop plants (the course used -0.1)")

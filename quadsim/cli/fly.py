@@ -31,18 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="start at rest at this position and yaw [m, m, m, rad]")
     p.add_argument("--duration", type=common.positive_float, default=None,
                    help="seconds to fly (default: 45 on the path, 10 otherwise)")
-    p.add_argument("--tf", type=common.positive_float, default=40.0, help="path duration Tf [s]")
-    p.add_argument("--ts", type=common.positive_float, default=0.2, help="control period [s]")
-    p.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
-    p.add_argument("--poles", nargs=3, type=common.finite_float, default=None, metavar=("P1", "P2", "P3"),
-                   help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
-    p.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
-    p.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
-                   help="attitude kinematics of the NMPC's prediction model")
-    p.add_argument("--tilt-limit", type=common.positive_float, default=None, metavar="RAD",
-                   help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
-    p.add_argument("--nmpc-compile", action="store_true",
-                   help="NMPC fast path: compile its model with gcc (cached in ~/.cache/quadsim)")
+    common.add_controller_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     out = p.add_argument_group("output")
     out.add_argument("--name", default=None,
