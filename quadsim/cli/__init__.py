@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"quadsim: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. head, which stopped reading
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("quadsim: interrupted", file=sys.stderr)
         return 130

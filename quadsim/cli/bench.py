@@ -8,7 +8,8 @@ Timings are wall-clock on whatever machine runs this: compare ratios measured in
 from __future__ import annotations
 
 import argparse
-import os
+
+import threadpoolctl
 
 from quadsim.cli import common
 
@@ -24,20 +25,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    # One BLAS/OpenMP thread: the numbers are per-core on a shared 2-core machine.
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
     benches = common.collect(BENCH_MODULES, "BENCHMARKS")
     if args.list:
-        for name in benches:
-            print(name)
+        print("\n".join(benches))
         return 0
-    unknown = [n for n in args.names if n not in benches]
-    if unknown:
-        raise ValueError(f"unknown benchmark(s) {', '.join(unknown)}; see quadsim bench --list")
+    selected = common.select(benches, args.names, "benchmark(s)", "bench")
     results = {}
-    for name in args.names or list(benches):
-        rows = benches[name](args)
+    for name in selected:
+        # One BLAS thread: per-core numbers on a shared machine. (Environment variables would come
+        # too late: numpy's OpenBLAS is loaded with quadsim.)
+        with threadpoolctl.threadpool_limits(limits=1):
+            rows = benches[name](args)
         results[name] = rows
         if not args.json:
             print(f"== {name}")

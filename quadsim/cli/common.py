@@ -99,6 +99,14 @@ def build_controller(name: str, quad: Quad, args: argparse.Namespace):
     return getattr(importlib.import_module(module_name), factory)(quad, args)
 
 
+def select(registry: dict, names: list[str], what: str, command: str) -> list[str]:
+    """The requested registry entries (all when none are named); unknown names are refused."""
+    unknown = [n for n in names if n not in registry]
+    if unknown:
+        raise ValueError(f"unknown {what} {', '.join(unknown)}; see quadsim {command} --list")
+    return list(names) or list(registry)
+
+
 def collect(module_names: tuple[str, ...], attribute: str) -> dict:
     """Merge the dicts named ``attribute`` of the given modules (figure and benchmark tables)."""
     merged: dict = {}

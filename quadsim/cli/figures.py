@@ -25,14 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     figures = common.collect(FIGURE_MODULES, "FIGURES")
     if args.list:
-        for name in figures:
-            print(name)
+        print("\n".join(figures))
         return 0
-    unknown = [n for n in args.names if n not in figures]
-    if unknown:
-        raise ValueError(f"unknown figure(s) {', '.join(unknown)}; see quadsim figures --list")
+    selected = common.select(figures, args.names, "figure(s)", "figures")
     args.out.mkdir(parents=True, exist_ok=True)
-    for name in args.names or list(figures):
+    for name in selected:
         for path in figures[name](args.out):
             print(f"{name}: wrote {path}")
     return 0
