@@ -104,6 +104,30 @@ def test_slower_observer_poles_sag_further(quad):
     assert fast > 0.1  # the bias acts from t = 0, before any estimate: a real sag
 
 
+def test_slower_observer_poles_overshoot_further_on_the_path(quad):
+    """Figure 9 of the report: along the letters path under the bias, poles (0.5, 0.6, 0.7) give
+    larger z overshoots than (0.1, 0.2, 0.3).
+
+    Measured (MuJoCo, bias -0.1, 40 s): largest |z - z_ref| 0.86 m against 0.36 m, z velocity
+    -0.82..0.38 m/s against -0.57..0.23 m/s. Both peaks come in the first 2 s, while d_hat
+    converges; from 10 s on both track z within 4 cm.
+    """
+    worst, z_dot = {}, {}
+    for poles in ((0.1, 0.2, 0.3), (0.5, 0.6, 0.7)):
+        plant = make_plant("mujoco", disturbance=Disturbance(bias=-0.1))
+        run = simulate(plant, OffsetFreeMPC(quad, poles=poles), LettersPath(), duration=40.0)
+        assert run.status is RunStatus.COMPLETE
+        on_path = run.fine_t <= run.path_tf + 1e-9
+        # The reference is held over each control period, as the controller saw it.
+        k = np.searchsorted(run.t, run.fine_t[on_path], side="right") - 1
+        worst[poles] = np.abs(run.fine_x[on_path, S.Z] - run.ref[k, 2]).max()
+        z_dot[poles] = run.fine_x[on_path, S.Z_DOT]
+    fast, slow = worst.values()
+    assert slow > 2 * fast
+    (fast_lo, fast_hi), (slow_lo, slow_hi) = ((v.min(), v.max()) for v in z_dot.values())
+    assert slow_lo < fast_lo - 0.1 and slow_hi > fast_hi + 0.1
+
+
 def test_a_payload_too_heavy_for_the_input_bounds_is_reported(quad):
     # 4 kg needs v_z = 4 * 9.81 / 112 = 0.35 > 0.3 to hover.
     plant = make_plant("mujoco", disturbance=Disturbance(payload=4.0))
