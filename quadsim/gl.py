@@ -66,6 +66,7 @@ def probe(backend: str) -> str | None:
 
 
 def install_hint() -> str:
+    """The exact Debian/Ubuntu packages to install for offscreen rendering, as one sentence."""
     egl = " ".join(DEBIAN_PACKAGES["egl"])
     return (f"install EGL with Mesa (Debian/Ubuntu: sudo apt-get install -y {egl}) or OSMesa "
             f"(sudo apt-get install -y {DEBIAN_PACKAGES['osmesa'][0]})")

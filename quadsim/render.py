@@ -226,6 +226,7 @@ def _draw_caption(frame: np.ndarray, text: str, font) -> None:
 
 
 def controller_label(run: Run) -> str:
+    """'CONTROLLER on PLANT' for the caption, from the run's configuration."""
     controller = run.info.get("controller") or {}
     name = controller.get("name", "controller") if isinstance(controller, dict) else str(controller)
     plant = run.info.get("plant")
@@ -268,6 +269,7 @@ class FrameRenderer:
         self._line = max(1.0, settings.height / 240)
 
     def close(self) -> None:
+        """Free the offscreen GL context."""
         self.renderer.close()
 
     def _step_at(self, t: float) -> int:
@@ -304,6 +306,7 @@ class FrameRenderer:
         return image
 
     def caption(self, t: float, k: int) -> str:
+        """The on-frame text at time t [s] during control step k (-1 before the first)."""
         thrusts = " ".join(f"{u:.2f}" for u in self.run.u_applied[k]) if k >= 0 else "-"
         return f"t = {t:5.2f} s   {self.label}   u = [{thrusts}]"
 

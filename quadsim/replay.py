@@ -63,6 +63,7 @@ class Replay:
                  float(self.state_error[i])) for i in idx]
 
     def summary(self) -> dict:
+        """Headline divergence numbers (JSON-ready): maxima, where they occur, at the end."""
         i = int(np.argmax(self.fine_position_error)) if len(self.fine_position_error) else 0
         return {
             "plant": self.plant,

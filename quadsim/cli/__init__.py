@@ -23,6 +23,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
     parser = _Parser(prog="quadsim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``quadsim`` command; returns the exit code (0 ok, 1 a run ended early, 2 a mistake)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

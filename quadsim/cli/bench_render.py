@@ -41,6 +41,7 @@ def _flight(sinks=(), repeats: int = 1) -> tuple[float, object]:
 
 
 def bench_log(_args: argparse.Namespace) -> list[dict]:
+    """The 40 s path flown with and without the MCAP sink: write overhead, log size, read time."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         plain, run = _flight(repeats=2)
@@ -67,6 +68,7 @@ def _messages(path: Path) -> int:
 
 
 def bench_render(_args: argparse.Namespace) -> list[dict]:
+    """Video of the 40 s path at the default settings (and 2 s in HD): frames/s against real time."""
     from quadsim.render import VideoSettings, render_run
 
     _, run = _flight()

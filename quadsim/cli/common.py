@@ -29,6 +29,7 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
 
 
 def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
     try:
         value = float(text)
     except ValueError:
@@ -39,6 +40,7 @@ def finite_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
     value = finite_float(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
@@ -46,6 +48,7 @@ def positive_float(text: str) -> float:
 
 
 def add_plant_options(parser: argparse.ArgumentParser) -> None:
+    """--plant, --model and the disturbances (--bias, --payload)."""
     parser.add_argument("--plant", choices=PLANTS, default="mujoco",
                         help="mujoco (physics, default), analytic (course model) or rigid")
     parser.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
@@ -73,6 +76,7 @@ def add_controller_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_plant(args: argparse.Namespace):
+    """The plant chosen by :func:`add_plant_options`' options, with its disturbances."""
     if args.payload < 0:
         raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")
     return make_plant(args.plant, model=args.model, disturbance=Disturbance(bias=args.bias, payload=args.payload))
@@ -169,6 +173,7 @@ class ProgressSink:
 
 
 def print_json(obj: Any) -> None:
+    """Print obj as indented JSON on stdout (numpy arrays and scalars included)."""
     json.dump(obj, sys.stdout, indent=2, default=_json_default)
     sys.stdout.write("\n")
 
@@ -182,6 +187,7 @@ def _json_default(obj: Any):
 
 
 def print_table(rows: list[tuple], header: tuple) -> None:
+    """Print rows as an aligned text table under header (floats to 4 significant digits)."""
     cells = [tuple(str(c) for c in header)] + [tuple(_fmt(c) for c in r) for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
     for j, row in enumerate(cells):

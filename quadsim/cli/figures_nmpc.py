@@ -56,6 +56,7 @@ def plot_predictions(ax, run: Run, times: tuple[float, ...]) -> None:
 
 
 def figure_10(outdir: Path) -> list[Path]:
+    """Figure 10: angles, rotor thrusts, velocities and positions of the NMPC along the path."""
     run = nmpc_run()
     p = Quad().params
     s = run.summary()
@@ -68,6 +69,7 @@ def figure_10(outdir: Path) -> list[Path]:
 
 
 def figure_11(outdir: Path) -> list[Path]:
+    """Figure 11: the flown 3-D path with the NMPC's predicted trajectory at several instants."""
     run = nmpc_run()
     fig = Figure(figsize=(11, 6.5), layout="constrained")
     ax = plots.path_3d(run, fig.add_subplot(projection="3d"))
@@ -85,6 +87,7 @@ def figure_11(outdir: Path) -> list[Path]:
 
 
 def figure_12(outdir: Path) -> list[Path]:
+    """Figure 12: top view of the NMPC's and the linear MPC's flown paths over the letters."""
     runs, styles = {}, {}
     linear = linear_run()
     if linear is not None:
@@ -101,6 +104,7 @@ def figure_12(outdir: Path) -> list[Path]:
 
 
 def figure_sweep(outdir: Path) -> list[Path]:
+    """The horizon sweep: tracking error and solve time against N, smallest feasible N marked."""
     from quadsim.cli.sweep_horizon import DEFAULT_HORIZONS, smallest_feasible, sweep
 
     rows = sweep(lambda: make_plant("mujoco"), Quad(), DEFAULT_HORIZONS)
