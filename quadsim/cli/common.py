@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import math
@@ -45,6 +46,12 @@ def positive_float(text: str) -> float:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
     return value
+
+
+@functools.cache
+def nominal_quad() -> Quad:
+    """The controllers' model of models/scene.xml, built once per process (figures fly many runs)."""
+    return Quad()
 
 
 def add_plant_options(parser: argparse.ArgumentParser) -> None:

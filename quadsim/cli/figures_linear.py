@@ -12,7 +12,7 @@ from controllers.linear_mpc import MergedLinearMPC
 from controllers.subsystem_mpc import MPCSettings, SubsystemMPC, closed_loop
 from quadsim import plots
 from quadsim.plants import make_plant
-from quadsim.quad import Quad
+from quadsim.cli.common import nominal_quad
 from quadsim.references import LettersPath
 from quadsim.runner import Run, simulate
 
@@ -28,20 +28,15 @@ def _unit(state_name: str) -> str:
 
 
 @functools.cache
-def _quad() -> Quad:
-    return Quad()
-
-
-@functools.cache
 def _mpcs(r: float = 100.0) -> dict[str, SubsystemMPC]:
     settings = MPCSettings(r=r)
-    return {name: SubsystemMPC(sub, settings=settings) for name, sub in _quad().decompose(TS).items()}
+    return {name: SubsystemMPC(sub, settings=settings) for name, sub in nominal_quad().decompose(TS).items()}
 
 
 @functools.cache
 def _path_run() -> Run:
     """The merged controller on MuJoCo along the letters (40 s, as in the report)."""
-    return simulate(make_plant("mujoco"), MergedLinearMPC(_quad()), LettersPath(), ts=TS, duration=40.0)
+    return simulate(make_plant("mujoco"), MergedLinearMPC(nominal_quad()), LettersPath(), ts=TS, duration=40.0)
 
 
 def inputs_vs_r(outdir: Path) -> list[Path]:

@@ -1,27 +1,25 @@
 """The NMPC's figures (report section 6): states and thrusts, predicted horizons, top view.
 
 All come from one flight of the fast NMPC along the letters path on the MuJoCo plant (45 s),
-flown once per process; the top view adds the merged linear MPC for comparison when it is
-available, and ``nmpc-sweep`` plots the horizon sweep of ``quadsim sweep-horizon``. The panels
+flown once per process; the top view adds the merged linear MPC for comparison, and ``nmpc-sweep`` plots the horizon sweep of ``quadsim sweep-horizon``. The panels
 common to every controller's figures come from :mod:`quadsim.plots`.
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
-import importlib
 from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
+from controllers.linear_mpc import MergedLinearMPC
 from controllers.nmpc import NonlinearMPC
 from quadsim import plots
 from quadsim import state as S
+from quadsim.cli.common import nominal_quad
 from quadsim.plants import make_plant
-from quadsim.quad import Quad
 from quadsim.references import LettersPath
 from quadsim.runner import Run, simulate
 
@@ -32,18 +30,13 @@ PREDICTION_TIMES = (1.0, 4.0, 7.0, 12.0, 17.0, 22.0, 27.0, 31.0, 35.0, 38.0)  # 
 @functools.cache
 def nmpc_run() -> Run:
     """The fast NMPC on MuJoCo along the letters path (cached for the process)."""
-    return simulate(make_plant("mujoco"), NonlinearMPC(Quad()), LettersPath(), duration=DURATION)
+    return simulate(make_plant("mujoco"), NonlinearMPC(nominal_quad()), LettersPath(), duration=DURATION)
 
 
 @functools.cache
-def linear_run() -> Run | None:
-    """The merged linear MPC on the same flight, or None when it is not available."""
-    try:
-        linear_mpc = importlib.import_module("controllers.linear_mpc")
-    except ModuleNotFoundError:
-        return None
-    controller = linear_mpc.from_cli(Quad(), argparse.Namespace(ts=0.2))
-    return simulate(make_plant("mujoco"), controller, LettersPath(), duration=DURATION)
+def linear_run() -> Run:
+    """The merged linear MPC on the same flight, for comparison."""
+    return simulate(make_plant("mujoco"), MergedLinearMPC(nominal_quad()), LettersPath(), duration=DURATION)
 
 
 def plot_predictions(ax, run: Run, times: tuple[float, ...]) -> None:
@@ -58,7 +51,7 @@ def plot_predictions(ax, run: Run, times: tuple[float, ...]) -> None:
 def figure_10(outdir: Path) -> list[Path]:
     """Figure 10: angles, rotor thrusts, velocities and positions of the NMPC along the path."""
     run = nmpc_run()
-    p = Quad().params
+    p = nominal_quad().params
     s = run.summary()
     # The NMPC has no tilt bound by default: none is drawn.
     fig = plots.states_figure(
@@ -90,9 +83,8 @@ def figure_12(outdir: Path) -> list[Path]:
     """Figure 12: top view of the NMPC's and the linear MPC's flown paths over the letters."""
     runs, styles = {}, {}
     linear = linear_run()
-    if linear is not None:
-        label = f"linear MPC (RMSE {linear.summary()['path_rmse_m'] * 100:.2f} cm)"
-        runs[label], styles[label] = linear, {"color": "C1", "lw": 1.0}
+    label = f"linear MPC (RMSE {linear.summary()['path_rmse_m'] * 100:.2f} cm)"
+    runs[label], styles[label] = linear, {"color": "C1", "lw": 1.0}
     nmpc = nmpc_run()
     label = f"NMPC (RMSE {nmpc.summary()['path_rmse_m'] * 100:.2f} cm)"
     runs[label], styles[label] = nmpc, {"color": "C0", "lw": 1.4}
@@ -107,7 +99,7 @@ def figure_sweep(outdir: Path) -> list[Path]:
     """The horizon sweep: tracking error and solve time against N, smallest feasible N marked."""
     from quadsim.cli.sweep_horizon import DEFAULT_HORIZONS, smallest_feasible, sweep
 
-    rows = sweep(lambda: make_plant("mujoco"), Quad(), DEFAULT_HORIZONS)
+    rows = sweep(lambda: make_plant("mujoco"), nominal_quad(), DEFAULT_HORIZONS)
     n = np.array([r["N"] for r in rows])
     ok = np.array([r["feasible"] for r in rows])
     rmse = np.array([r["path_rmse_m"] for r in rows])

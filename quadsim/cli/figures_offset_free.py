@@ -11,7 +11,7 @@ from controllers.offset_free import OffsetFreeMPC
 from quadsim import plots
 from quadsim import state as S
 from quadsim.plants import Disturbance, make_plant
-from quadsim.quad import Quad
+from quadsim.cli.common import nominal_quad
 from quadsim.references import ConstantReference, LettersPath
 from quadsim.runner import Run, simulate
 
@@ -21,14 +21,9 @@ FAST, SLOW = (0.1, 0.2, 0.3), (0.5, 0.6, 0.7)  # observer poles of the report
 
 
 @functools.cache
-def _quad() -> Quad:
-    return Quad()
-
-
-@functools.cache
 def _path_run(poles: tuple[float, ...] | None) -> Run:
     """40 s of the letters on MuJoCo under the bias; poles None flies the plain linear MPC."""
-    controller = MergedLinearMPC(_quad()) if poles is None else OffsetFreeMPC(_quad(), poles=poles)
+    controller = MergedLinearMPC(nominal_quad()) if poles is None else OffsetFreeMPC(nominal_quad(), poles=poles)
     plant = make_plant("mujoco", disturbance=Disturbance(bias=BIAS))
     return simulate(plant, controller, LettersPath(), duration=40.0)
 
@@ -60,10 +55,10 @@ def payload(outdir: Path) -> list[Path]:
     start = S.make_state(position=(0.0, 0.0, 1.0))
     hold = ConstantReference((0.0, 0.0, 1.0, 0.0))
     runs = {}
-    for label, controller in (("linear MPC", MergedLinearMPC(_quad())), ("offset-free", OffsetFreeMPC(_quad()))):
+    for label, controller in (("linear MPC", MergedLinearMPC(nominal_quad())), ("offset-free", OffsetFreeMPC(nominal_quad()))):
         plant = make_plant("mujoco", disturbance=Disturbance(payload=PAYLOAD))
         runs[label] = simulate(plant, controller, hold, duration=20.0, x0=start)
-    d_true = -PAYLOAD * _quad().params.gravity / float(sum(_quad().params.thrust_gain))
+    d_true = -PAYLOAD * nominal_quad().params.gravity / float(sum(nominal_quad().params.thrust_gain))
     fig = plots.compare_figure(runs, states=(S.Z_DOT, S.Z), disturbance=d_true,
                                title=f"Hover at 1 m carrying an unknown {PAYLOAD:g} kg payload (MuJoCo)")
     return [plots.save(fig, outdir / "extra_offset_free_payload.png")]
