@@ -7,13 +7,6 @@ import pytest
 from quadsim.cli import main
 
 
-def _exit_code(argv: list[str]) -> int:
-    """main()'s return value, or the code argparse exits with on a bad option."""
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code)
-
 
 @pytest.mark.parametrize("argv", [
     ["fly", "--target", "1", "1", "1", "0"],                    # the path has its own targets
@@ -35,7 +28,7 @@ def test_user_mistakes_give_one_line_and_exit_2(argv, capsys, tmp_path):
     log = tmp_path / "run.mcap"
     if argv[0] == "fly":
         argv = [*argv, "--no-video", "--log", str(log)]
-    assert _exit_code(argv) == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("quadsim: error:") and len(err.splitlines()) == 1, err
     assert not log.exists()
@@ -45,6 +38,6 @@ def test_a_file_that_is_not_a_log_is_refused(tmp_path, capsys):
     bogus = tmp_path / "notes.mcap"
     bogus.write_text("not an MCAP file\n")
     for command in ("replay", "render", "compare"):
-        assert _exit_code([command, str(bogus)]) == 2
+        assert main([command, str(bogus)]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("quadsim: error:") and len(err.splitlines()) == 1, err

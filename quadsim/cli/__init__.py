@@ -33,7 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the ``quadsim`` command; returns the exit code (0 ok, 1 a run ended early, 2 a mistake)."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse's --help (0) and option errors (2), as a return value
+        return int(exc.code or 0)
     try:
         return int(args.func(args) or 0)
     except (QuadsimError, ValueError, FileNotFoundError) as exc:

@@ -40,6 +40,17 @@ def finite_float(text: str) -> float:
     return value
 
 
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     value = finite_float(text)
@@ -70,7 +81,7 @@ def add_controller_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tf", type=positive_float, default=40.0, help="path duration Tf [s]")
     parser.add_argument("--ts", type=positive_float, default=0.2,
                         help="control period [s], a multiple of MuJoCo's 5 ms step")
-    parser.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon (steps)")
+    parser.add_argument("--horizon", type=positive_int, default=None, metavar="N", help="MPC horizon (steps)")
     parser.add_argument("--poles", nargs=3, type=finite_float, default=None, metavar=("P1", "P2", "P3"),
                         help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
     parser.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")

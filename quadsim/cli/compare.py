@@ -67,8 +67,6 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None and any(flight_options):
         raise QuadsimError("with a LOG nothing is flown: drop --controllers, --plants, --duration, "
                            "--skip-closed-loop, --bias and --payload")
-    if args.horizon is not None and args.horizon < 1:
-        raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
     result = _from_log(args) if args.log is not None else _fly(args, load_model(args.model))
     model = result["model"]
     result["predictions"] = _predictions(result["runs"])

@@ -46,8 +46,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.horizon is not None and args.horizon < 1:
-        raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
     plant = common.build_plant(args)
     reference, x0 = common.build_reference(args)
     quad = Quad(args.model)  # the controller's model: nominal, it knows no disturbance
