@@ -46,6 +46,8 @@ from quadsim.log_format import (
     FORMAT,
     MCAP_MAGIC,
     MODEL_ATTACHMENT,
+    READABLE_FORMATS,
+    RENAMED_STATUSES,
     QUADSIM_SCHEMAS,
     RESULT_METADATA,
     RUN_METADATA,
@@ -338,8 +340,15 @@ def read_log(path: str | Path, *, warn: bool = True) -> Log:
             raise LogError(f"{path} holds no quadsim run metadata: {problem} after byte {offset} of {size}, "
                            "before the metadata; nothing can be recovered (or it is not a quadsim log)")
         raise LogError(f"{path} is an MCAP file but not a quadsim log (no '{RUN_METADATA}' metadata)")
+    fmt = metadata[RUN_METADATA].get("format", "")
+    if fmt not in READABLE_FORMATS:
+        raise LogError(f"{path} is a quadsim log in format {fmt or '(none)'}, which this quadsim cannot read "
+                       f"(it reads {', '.join(READABLE_FORMATS)}); open it with the quadsim version that wrote it")
     meta = {k: (v if k in ("format", "created", "git", "model") else json.loads(v))
             for k, v in metadata[RUN_METADATA].items()}
+    renamed = RENAMED_STATUSES.get(fmt, {})
+    for message in messages["/run/status"]:
+        message["status"] = renamed.get(message["status"], message["status"])
     xml = attachments.get(MODEL_ATTACHMENT)
     run = _assemble(messages, meta)
     if not complete and not problem:

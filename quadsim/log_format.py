@@ -15,7 +15,11 @@ from quadsim import state as S
 from quadsim.errors import QuadsimError
 from quadsim.runner import RunStatus
 
-FORMAT = "quadsim-log/1"
+# Version 2 renamed the run status "crash" to "collision" and added "out_of_bounds"; version 1
+# logs are still read (their statuses renamed on the way in).
+FORMAT = "quadsim-log/2"
+READABLE_FORMATS = ("quadsim-log/1", FORMAT)
+RENAMED_STATUSES = {"quadsim-log/1": {"crash": RunStatus.COLLISION.value}}
 RUN_METADATA = "quadsim.run"
 RESULT_METADATA = "quadsim.result"
 MODEL_ATTACHMENT = "model.xml"

@@ -63,7 +63,7 @@ class Plant(Protocol):
         """Thrusts the rotors really produce for command u (bias added, limits applied)."""
 
     def fault(self) -> str | None:
-        """None while flying; else a short reason ('crash: ...', 'nan: ...')."""
+        """None while flying; else 'STATUS: reason', STATUS a RunStatus value ('collision', 'nan')."""
 
     @property
     def trace(self) -> tuple[np.ndarray, np.ndarray]:
@@ -160,7 +160,7 @@ class MujocoPlant:
             names = ", ".join(mujoco.mjtWarning(w).name for w in unstable) or "non-finite state"
             self._fault = f"nan: the physics became unstable ({names})"
         elif self.data.ncon > 0:
-            self._fault = f"crash: contact with the ground at z = {x[S.Z]:.2f} m"
+            self._fault = f"collision: contact with the ground at z = {x[S.Z]:.2f} m"
         return x
 
     def fault(self) -> str | None:
@@ -245,7 +245,7 @@ class AnalyticPlant:
         self._trace = (sol.t, sol.y.T.copy())
         self._x = sol.y[:, -1].copy()
         if self._x[S.Z] <= self.ground_height:
-            self._fault = f"crash: reached the ground at z = {self.ground_height:.2f} m"
+            self._fault = f"collision: reached the ground at z = {self.ground_height:.2f} m"
         return self._x.copy()
 
     def fault(self) -> str | None:

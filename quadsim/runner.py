@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
+import signal
+import threading
 import time
-from typing import Any, Protocol, Sequence
+from typing import Any, Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -20,7 +23,8 @@ class RunStatus(str, enum.Enum):
     """How a run ended."""
 
     COMPLETE = "complete"
-    CRASH = "crash"
+    COLLISION = "collision"
+    OUT_OF_BOUNDS = "out_of_bounds"
     NAN_VALUE = "nan"
     INTERRUPTED = "interrupted"
     INFEASIBLE = "infeasible"
@@ -30,12 +34,76 @@ class RunStatus(str, enum.Enum):
     def message(self) -> str:
         return {
             "complete": "flew the whole duration",
-            "crash": "hit the ground",
+            "collision": "hit the ground",
+            "out_of_bounds": "left the flight volume",
             "nan": "the state became non-finite",
             "interrupted": "stopped by the user",
             "infeasible": "the controller cannot meet its constraints",
             "controller_error": "the controller raised an error",
         }[self.value]
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightVolume:
+    """The box the quad must stay in (a geofence); leaving it ends the run as OUT_OF_BOUNDS.
+
+    Attributes:
+        lower: (x, y, z) lower corner [m]; -inf for no bound.
+        upper: (x, y, z) upper corner [m]; +inf for no bound.
+    """
+
+    lower: tuple[float, float, float] = (-50.0, -50.0, -50.0)
+    upper: tuple[float, float, float] = (50.0, 50.0, 50.0)
+
+    def __post_init__(self) -> None:
+        lo, hi = np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(np.isnan(lo) | np.isnan(hi)) or np.any(lo >= hi):
+            raise ValueError(f"the flight volume needs lower < upper in x, y and z, got {self.lower} and {self.upper}")
+        object.__setattr__(self, "lower", tuple(float(v) for v in lo))
+        object.__setattr__(self, "upper", tuple(float(v) for v in hi))
+
+    def contains(self, position: np.ndarray) -> bool:
+        """Whether the (3,) position lies inside (or on) the box."""
+        return bool(np.all(position >= self.lower) and np.all(position <= self.upper))
+
+    def violation(self, position: np.ndarray) -> str:
+        """Which bound the (3,) position is past, in words (for the run's reason)."""
+        for axis, p, lo, hi in zip("xyz", position, self.lower, self.upper):
+            if p < lo:
+                return f"{axis} = {p:.2f} m < {lo:g} m"
+            if p > hi:
+                return f"{axis} = {p:.2f} m > {hi:g} m"
+        return "inside"
+
+
+class _StopRequests:
+    """SIGINT and SIGTERM during a run, turned into a request the loop honours between steps.
+
+    Raising KeyboardInterrupt wherever the signal lands could cut a log record in half; a flag
+    checked once per control step ends the run cleanly instead. A second Ctrl-C raises at once,
+    for a step that hangs. Only the main thread may install signal handlers: elsewhere (a worker
+    thread) this does nothing and the caller's own handling applies.
+    """
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def _handle(self, signum: int, _frame) -> None:
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator["_StopRequests"]:
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
 
 
 @dataclasses.dataclass
@@ -204,16 +272,21 @@ def simulate(
     x0: np.ndarray | None = None,
     sinks: Sequence[Sink] = (),
     info: dict | None = None,
+    volume: FlightVolume | None = None,
 ) -> Run:
     """Fly ``controller`` on ``plant`` following ``reference`` for ``duration`` seconds.
 
     The controller runs every ``ts`` seconds; the plant holds its thrusts in between. Faults
-    (ground contact, non-finite state, a controller exception, Ctrl-C) end the run early with
-    the matching :class:`RunStatus`; whatever was flown is returned and handed to the sinks.
+    end the run early with the matching :class:`RunStatus`: ground contact (COLLISION), leaving
+    ``volume`` (OUT_OF_BOUNDS, checked at every physics sample; None: no bound), a non-finite
+    state or command (NAN_VALUE), an unmeetable target (INFEASIBLE), a controller exception
+    (CONTROLLER_ERROR), Ctrl-C or SIGTERM (INTERRUPTED, honoured between control steps when
+    called from the main thread). Whatever was flown is returned and handed to the sinks, whose
+    ``end`` always runs.
 
     Raises:
-        ValueError: when ts is not a whole multiple of the plant's physics step, or
-            duration/ts are not positive.
+        ValueError: when ts is not a whole multiple of the plant's physics step, duration/ts
+            are not positive, or the start lies outside ``volume``.
     """
     if not (ts > 0 and duration > 0):
         raise ValueError(f"ts and duration must be > 0 s, got ts={ts}, duration={duration}")
@@ -227,6 +300,9 @@ def simulate(
             )
     steps = int(round(duration / ts))
     x = np.zeros(S.NX) if x0 is None else np.asarray(x0, dtype=float)
+    if volume is not None and not volume.contains(x[S.POS]):
+        raise ValueError(f"the start {x[S.POS].tolist()} is outside the flight volume "
+                         f"({volume.violation(x[S.POS])}); start inside it or widen the volume")
     plant.reset(x)
     controller.reset()
     info = dict(info or {})
@@ -240,47 +316,56 @@ def simulate(
     u_log, ua_log, diag_log = [], [], []
     fine_t, fine_x = [0.0], [x_log[0]]
     status, reason = RunStatus.COMPLETE, ""
-    try:
-        for k in range(steps):
-            t = k * ts
-            x, ref = x_log[-1], ref_log[-1]
-            try:
-                command = controller.step(x, ref, t)
-            except InfeasibleError as exc:
-                status, reason = RunStatus.INFEASIBLE, f"{exc} (at t = {t:.1f} s)"
-                break
-            except Exception as exc:  # a controller bug must not lose the flight so far
-                status, reason = RunStatus.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
-                break
-            u = np.asarray(command.u, dtype=float)
-            if u.shape != (S.NU,) or not np.all(np.isfinite(u)):
-                # Never hand such a command to the physics: MuJoCo would reset itself silently.
-                status, reason = RunStatus.NAN_VALUE, f"the controller returned thrusts {u} at t = {t:.1f} s"
-                break
-            u_applied = plant.applied(u)
-            x_next = plant.step(u, ts)
-            tr_t, tr_x = plant.trace
-            u_log.append(u)
-            ua_log.append(u_applied)
-            diag_log.append(command.diagnostics)
-            t_log.append((k + 1) * ts)
-            x_log.append(x_next)
-            ref_log.append(np.asarray(reference((k + 1) * ts), dtype=float))
-            fine_t.extend(t + tr_t[1:])
-            fine_x.extend(tr_x[1:])
-            record = StepRecord(k, t, x, ref, command, u_applied, t + tr_t[1:], tr_x[1:])
-            for sink in sinks:
-                sink.record(record)
-            fault = plant.fault()
-            if fault:
-                status = RunStatus.NAN_VALUE if fault.startswith("nan") else RunStatus.CRASH
-                reason = f"{fault} at t = {(k + 1) * ts:.1f} s"
-                if command.diagnostics.status != "solved":
-                    # The controller's own word often explains the fault (an infeasible target).
-                    reason += f"; the controller reported: {command.diagnostics.status}"
-                break
-    except KeyboardInterrupt:
-        status, reason = RunStatus.INTERRUPTED, f"interrupted at t = {len(u_log) * ts:.1f} s"
+    stop = _StopRequests()
+    with stop.installed():
+        try:
+            for k in range(steps):
+                t = k * ts
+                if stop.signal:
+                    status, reason = RunStatus.INTERRUPTED, f"stopped by {stop.signal} at t = {t:.1f} s"
+                    break
+                x, ref = x_log[-1], ref_log[-1]
+                try:
+                    command = controller.step(x, ref, t)
+                except InfeasibleError as exc:
+                    status, reason = RunStatus.INFEASIBLE, f"{exc} (at t = {t:.1f} s)"
+                    break
+                except Exception as exc:  # a controller bug must not lose the flight so far
+                    status, reason = RunStatus.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
+                    break
+                u = np.asarray(command.u, dtype=float)
+                if u.shape != (S.NU,) or not np.all(np.isfinite(u)):
+                    # Never hand such a command to the physics: MuJoCo would reset itself silently.
+                    status, reason = RunStatus.NAN_VALUE, f"the controller returned thrusts {u} at t = {t:.1f} s"
+                    break
+                u_applied = plant.applied(u)
+                x_next = plant.step(u, ts)
+                tr_t, tr_x = plant.trace
+                u_log.append(u)
+                ua_log.append(u_applied)
+                diag_log.append(command.diagnostics)
+                t_log.append((k + 1) * ts)
+                x_log.append(x_next)
+                ref_log.append(np.asarray(reference((k + 1) * ts), dtype=float))
+                fine_t.extend(t + tr_t[1:])
+                fine_x.extend(tr_x[1:])
+                record = StepRecord(k, t, x, ref, command, u_applied, t + tr_t[1:], tr_x[1:])
+                for sink in sinks:
+                    sink.record(record)
+                fault = plant.fault()
+                if fault is None and volume is not None:
+                    outside = [p for p in tr_x[1:, S.POS] if not volume.contains(p)]
+                    if outside:
+                        fault = f"out_of_bounds: left the flight volume ({volume.violation(outside[0])})"
+                if fault:
+                    status = RunStatus(fault.split(":", 1)[0])
+                    reason = f"{fault} at t = {(k + 1) * ts:.1f} s"
+                    if command.diagnostics.status != "solved":
+                        # The controller's own word often explains the fault (an infeasible target).
+                        reason += f"; the controller reported: {command.diagnostics.status}"
+                    break
+        except KeyboardInterrupt:  # a second Ctrl-C, or a caller's own SIGINT handling off the main thread
+            status, reason = RunStatus.INTERRUPTED, f"interrupted at t = {len(u_log) * ts:.1f} s"
 
     # A step interrupted half-way may have appended to some lists only: cut to a consistent length.
     k = min(len(u_log), len(ua_log), len(diag_log), len(x_log) - 1, len(ref_log) - 1)

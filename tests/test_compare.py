@@ -115,7 +115,7 @@ def test_open_loop_rejects_bad_commands(mj_model):
 
 def test_open_loop_stops_at_the_floor(mj_model):
     ol = compare.open_loop(np.zeros((20, 4)), model=mj_model, plants=("mujoco", "rigid"))
-    assert "crash" in ol.stopped and ol.t[-1] < 1.0
+    assert "collision" in ol.stopped and ol.t[-1] < 1.0
 
 
 def test_wrap_and_rotation_angle():

@@ -190,7 +190,7 @@ def test_a_run_that_ends_early_is_logged_with_its_status(tmp_path, case):
         controller = PDController(make_plant("analytic").params)
         run = fly(path, controller=controller, reference=ConstantReference((0, 0, -6, 0)),
                   x0=S.make_state(position=(0, 0, -2.5)), duration=5.0)
-        assert run.status is RunStatus.CRASH
+        assert run.status is RunStatus.COLLISION
     else:
         run = fly(path, controller=FailingController(make_plant("analytic").params, fail_at=1.0))
         assert run.status is RunStatus.CONTROLLER_ERROR

@@ -143,7 +143,7 @@ def test_a_payload_too_heavy_to_lift_at_all_is_reported_when_it_falls(quad):
     # the estimate can settle, and the crash says why.
     plant = make_plant("mujoco", disturbance=Disturbance(payload=10.0))
     run = simulate(plant, OffsetFreeMPC(quad), HOLD, duration=20.0, x0=START)
-    assert run.status in (RunStatus.CRASH, RunStatus.INFEASIBLE)
+    assert run.status in (RunStatus.COLLISION, RunStatus.INFEASIBLE)
     assert "infeasible target" in run.reason
 
 

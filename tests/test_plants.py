@@ -91,7 +91,7 @@ def test_falling_into_the_ground_is_a_fault(mj_model, name):
         plant.step(np.zeros(4), 0.2)
         if plant.fault():
             break
-    assert plant.fault() and plant.fault().startswith("crash")
+    assert plant.fault() and plant.fault().startswith("collision")
 
 
 def test_bad_disturbances_are_refused():

@@ -119,8 +119,8 @@ def test_fly_reports_a_crash_and_logs_it(tmp_path, monkeypatch, capsys):
             "--target", "0", "0", "-6", "0", "--duration", "5", "--log", str(log), "--no-video"]
     assert cli.main(argv) == 1
     err = capsys.readouterr().err
-    assert "ended early (crash)" in err and str(log) in err
-    assert read_run(log).status.value == "crash"
+    assert "ended early (collision)" in err and str(log) in err
+    assert read_run(log).status.value == "collision"
 
 
 @pytest.mark.render

@@ -52,7 +52,7 @@ def test_hover_run_shapes_and_summary(mj_model):
 
 def test_crash_ends_the_run_with_its_status(mj_model):
     run = simulate(MujocoPlant(mj_model), _Const(np.zeros(4)), ConstantReference(), duration=5.0)
-    assert run.status is RunStatus.CRASH and "ground" in run.reason
+    assert run.status is RunStatus.COLLISION and "ground" in run.reason
     assert run.t[-1] < 1.0 and len(run.u) == len(run.x) - 1
 
 
