@@ -18,6 +18,7 @@ import scipy.integrate
 
 from quadsim import state as S
 from quadsim.dynamics import Kinematics, dynamics
+from quadsim.errors import QuadsimError
 from quadsim.params import QuadParams, load_model, params_from_model
 
 # Fine samples inside each control period, for smooth replay and video [s].
@@ -72,6 +73,29 @@ class Plant(Protocol):
 
 def _applied(params: QuadParams, disturbance: Disturbance, u: np.ndarray) -> np.ndarray:
     return np.clip(np.asarray(u, dtype=float) + disturbance.bias, params.u_min, params.u_max)
+
+
+def check_can_hover(plant: "Plant") -> None:
+    """Raise QuadsimError when the plant's rotors cannot hold it up under its disturbance.
+
+    Hovering needs every rotor at m g / sum(kF) (the loaded mass); the bias shifts what the
+    commands in [u_min, u_max] give to [u_min + bias, u_max + bias], clipped to the same range.
+    """
+    p, d = plant.params, plant.disturbance
+    need = p.mass * p.gravity / float(np.sum(p.thrust_gain))
+    lo = float(np.max(_applied(p, d, p.u_min)))
+    hi = float(np.min(_applied(p, d, p.u_max)))
+    if need >= hi:
+        empty = p.mass - d.payload
+        max_payload = hi * float(np.sum(p.thrust_gain)) / p.gravity - empty
+        raise QuadsimError(
+            f"the rotors cannot carry this: hovering with a {d.payload:g} kg payload needs {need:.4f} per rotor, "
+            f"the bias {d.bias:g} leaves at most {hi:.4f}; carry at most {max(max_payload, 0.0):.3f} kg "
+            f"or use a bias above {need - float(np.min(p.u_max)):.4f}")
+    if need <= lo:
+        raise QuadsimError(
+            f"the rotors cannot hold height: the bias {d.bias:g} gives at least {lo:.4f} per rotor, more than the "
+            f"{need:.4f} hovering needs; use a bias below {need - float(np.max(p.u_min)):.4f}")
 
 
 def _substeps(dt: float, step: float, what: str) -> int:

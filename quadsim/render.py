@@ -24,6 +24,7 @@ import numpy as np
 from quadsim import foxglove, gl
 from quadsim import state as S
 from quadsim.log import read_log, reference_curve
+from quadsim.outputs import replaced_atomically
 from quadsim.params import DEFAULT_SCENE, load_model
 from quadsim.references import reference_from_config
 from quadsim.runner import Run
@@ -336,24 +337,25 @@ def render_run(run: Run, out: str | Path, *, model: mujoco.MjModel | None = None
     from tqdm import tqdm
 
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     model = model if model is not None else load_model(DEFAULT_SCENE)
     drawer = FrameRenderer(run, model, settings)
     times = frame_times(run, settings.fps)
     positions, quats = interpolate_poses(run, times)
-    writer = imageio_ffmpeg.write_frames(
-        str(out), (settings.width, settings.height), fps=settings.fps, codec="libx264", quality=None,
-        macro_block_size=2, ffmpeg_log_level="error",
-        output_params=["-crf", str(settings.crf), "-preset", "veryfast", "-movflags", "+faststart"])
     start = time.perf_counter()
-    writer.send(None)  # starts ffmpeg
-    try:
-        for t, p, q in tqdm(zip(times, positions, quats), total=len(times), unit="frame", desc="render",
-                            disable=None if progress else True, leave=False):
-            writer.send(drawer.frame(float(t), p, q))
-    finally:
-        writer.close()
-        drawer.close()
+    # Encoded under a temporary name: an interrupted or failed render leaves no half video.
+    with replaced_atomically(out) as partial:
+        writer = imageio_ffmpeg.write_frames(
+            str(partial), (settings.width, settings.height), fps=settings.fps, codec="libx264", quality=None,
+            macro_block_size=2, ffmpeg_log_level="error",
+            output_params=["-crf", str(settings.crf), "-preset", "veryfast", "-movflags", "+faststart"])
+        writer.send(None)  # starts ffmpeg
+        try:
+            for t, p, q in tqdm(zip(times, positions, quats), total=len(times), unit="frame", desc="render",
+                                disable=None if progress else True, leave=False):
+                writer.send(drawer.frame(float(t), p, q))
+        finally:
+            writer.close()
+            drawer.close()
     return RenderResult(out, len(times), settings.width, settings.height, settings.fps,
                         time.perf_counter() - start, drawer.backend)
 
@@ -371,11 +373,11 @@ def render_still(run: Run, out: str | Path, t: float, *, model: mujoco.MjModel |
     if not start <= t <= end:
         raise ValueError(f"--at {t:g} s is outside the flight ({start:g} to {end:g} s); pick a time inside it")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     drawer = FrameRenderer(run, model if model is not None else load_model(DEFAULT_SCENE), settings)
     try:
         pos, quat = interpolate_poses(run, np.array([t]))
-        Image.fromarray(drawer.frame(float(t), pos[0], quat[0])).save(out)
+        with replaced_atomically(out) as partial:
+            Image.fromarray(drawer.frame(float(t), pos[0], quat[0])).save(partial)
     finally:
         drawer.close()
     return out

@@ -70,9 +70,9 @@ class FlightVolume:
         """Which bound the (3,) position is past, in words (for the run's reason)."""
         for axis, p, lo, hi in zip("xyz", position, self.lower, self.upper):
             if p < lo:
-                return f"{axis} = {p:.2f} m < {lo:g} m"
+                return f"{axis} = {p:.3f} m < {lo:g} m"
             if p > hi:
-                return f"{axis} = {p:.2f} m > {hi:g} m"
+                return f"{axis} = {p:.3f} m > {hi:g} m"
         return "inside"
 
 
@@ -358,8 +358,8 @@ def simulate(
                     if outside:
                         fault = f"out_of_bounds: left the flight volume ({volume.violation(outside[0])})"
                 if fault:
-                    status = RunStatus(fault.split(":", 1)[0])
-                    reason = f"{fault} at t = {(k + 1) * ts:.1f} s"
+                    kind, what = fault.split(":", 1)
+                    status, reason = RunStatus(kind), f"{what.strip()} at t = {(k + 1) * ts:.1f} s"
                     if command.diagnostics.status != "solved":
                         # The controller's own word often explains the fault (an infeasible target).
                         reason += f"; the controller reported: {command.diagnostics.status}"

@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 
 from quadsim.errors import QuadsimError
 
@@ -37,6 +39,10 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse's --help (0) and option errors (2), as a return value
         return int(exc.code or 0)
+    # SIGTERM (a job scheduler, `kill`) unwinds like Ctrl-C, so that logs are finished and
+    # partial files removed; during a flight the runner ends the run between steps instead.
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
         return int(args.func(args) or 0)
     except (QuadsimError, ValueError, FileNotFoundError) as exc:
@@ -52,6 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("quadsim: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_interrupt(_signum: int, _frame) -> None:
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":  # pragma: no cover

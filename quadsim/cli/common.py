@@ -14,9 +14,10 @@ import numpy as np
 
 from quadsim import state as S
 from quadsim.errors import QuadsimError
-from quadsim.plants import PLANTS, Disturbance, make_plant
+from quadsim.plants import PLANTS, Disturbance, check_can_hover, make_plant
 from quadsim.quad import Quad
 from quadsim.references import ConstantReference, LettersPath
+from quadsim.runner import FlightVolume
 
 REFERENCES = ("mpc", "hover", "step")
 
@@ -97,7 +98,29 @@ def build_plant(args: argparse.Namespace):
     """The plant chosen by :func:`add_plant_options`' options, with its disturbances."""
     if args.payload < 0:
         raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")
-    return make_plant(args.plant, model=args.model, disturbance=Disturbance(bias=args.bias, payload=args.payload))
+    plant = make_plant(args.plant, model=args.model, disturbance=Disturbance(bias=args.bias, payload=args.payload))
+    check_can_hover(plant)
+    return plant
+
+
+def add_volume_option(parser: argparse.ArgumentParser) -> None:
+    """--volume: the flight volume (geofence) of a run."""
+    lo, hi = FlightVolume().lower, FlightVolume().upper
+    parser.add_argument("--volume", nargs=6, type=finite_float, default=None,
+                        metavar=("XMIN", "XMAX", "YMIN", "YMAX", "ZMIN", "ZMAX"),
+                        help=f"flight volume [m]: leaving it ends the run as out_of_bounds "
+                             f"(default x, y, z in [{lo[0]:g}, {hi[0]:g}])")
+
+
+def flight_volume(args: argparse.Namespace) -> FlightVolume:
+    """The FlightVolume of :func:`add_volume_option`'s option."""
+    if args.volume is None:
+        return FlightVolume()
+    v = args.volume
+    try:
+        return FlightVolume((v[0], v[2], v[4]), (v[1], v[3], v[5]))
+    except ValueError:
+        raise QuadsimError(f"--volume needs XMIN < XMAX, YMIN < YMAX and ZMIN < ZMAX, got {' '.join(map(str, v))}") from None
 
 
 def build_reference(args: argparse.Namespace):
@@ -125,7 +148,8 @@ def select(registry: dict, names: list[str], what: str, command: str) -> list[st
     """The requested registry entries (all when none are named); unknown names are refused."""
     unknown = [n for n in names if n not in registry]
     if unknown:
-        raise ValueError(f"unknown {what} {', '.join(unknown)}; see quadsim {command} --list")
+        raise ValueError(f"unknown {what} {', '.join(unknown)}; choose from {', '.join(registry)} "
+                         f"(quadsim {command} --list)")
     return list(names) or list(registry)
 
 

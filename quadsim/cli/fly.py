@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from quadsim import outputs
 from quadsim.cli import common
 from quadsim.gl import GLUnavailable
 from quadsim.log import McapSink
@@ -32,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=common.positive_float, default=None,
                    help="seconds to fly (default: 45 on the path, 10 otherwise)")
     common.add_controller_options(p)
+    common.add_volume_option(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     out = p.add_argument_group("output")
     out.add_argument("--name", default=None,
@@ -41,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     out.add_argument("--video", type=Path, default=None, metavar="PATH",
                      help="video (default: the log's path with .mp4)")
     out.add_argument("--no-video", action="store_true", help="do not render the video at the end")
+    out.add_argument("--force", action="store_true",
+                     help="overwrite existing outputs (default: a named output that exists is refused, "
+                          "a default one gets the next free NAME-2, NAME-3, ...)")
     common.add_video_options(p)
     p.set_defaults(func=run)
 
@@ -60,26 +65,38 @@ def run(args: argparse.Namespace) -> int:
         "disturbance": {"bias": args.bias, "payload": args.payload},
         "reference": reference.config(),
     }
-    name = args.name or f"{args.controller}-{args.reference}-{plant.name}"
-    log_path = args.log or Path("renders") / f"{name}.mcap"
+    volume = common.flight_volume(args)
     settings = None if args.no_video else common.video_settings(args)  # option errors before flying
+    log_path, video = _output_paths(args, plant.name)
+    info["volume"] = {"lower": volume.lower, "upper": volume.upper}
     sinks = [McapSink(log_path, model_path=args.model), common.ProgressSink(duration)]
     run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info,
-                    sinks=sinks)
-    outputs = {"log": str(log_path)}
+                    sinks=sinks, volume=volume)
+    written = {"log": str(log_path)}
     if run_.status is not RunStatus.COMPLETE:
         print(f"quadsim: the run ended early ({run_.status.value}): {run_.reason or run_.status.message}; "
               f"logged up to there in {log_path}", file=sys.stderr)
-    if settings is not None and run_.status is not RunStatus.INTERRUPTED:
-        video = args.video or log_path.with_suffix(".mp4")
+    if video is not None and run_.status is not RunStatus.INTERRUPTED:
         try:
             result = render_run(run_, video, model=load_model(args.model), settings=settings)
-            outputs["video"] = str(result.path)
+            written["video"] = str(result.path)
         except GLUnavailable as exc:  # the flight and its log are the product; the video is optional
             print(f"quadsim: video skipped: {exc}", file=sys.stderr)
-    summary = {**run_.summary(), **outputs}
+    summary = {**run_.summary(), **written}
     if args.json:
         common.print_json(summary)
     else:
         common.print_table(list(summary.items()), ("quantity", "value"))
+    if run_.status is RunStatus.INTERRUPTED:
+        return 130  # the shell's code for a Ctrl-C'd command
     return 0 if run_.status is RunStatus.COMPLETE else 1
+
+
+def _output_paths(args: argparse.Namespace, plant_name: str) -> tuple[Path, Path | None]:
+    """The log and video paths, claimed before flying (see :mod:`quadsim.outputs`)."""
+    name = args.name or f"{args.controller}-{args.reference}-{plant_name}"
+    log_path = args.log or Path("renders") / f"{name}.mcap"
+    wanted = [log_path] if args.no_video else [log_path, args.video or log_path.with_suffix(".mp4")]
+    explicit = any(v is not None for v in (args.name, args.log, args.video))
+    claimed = outputs.claim(wanted, explicit=explicit, force=args.force, option="--name, --log or --video")
+    return claimed[0], (claimed[1] if len(claimed) > 1 else None)

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from quadsim import outputs
 from quadsim.cli import common
 
 
@@ -17,6 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output .mp4 (or .png with --at); default: the log's name with .mp4")
     p.add_argument("--at", type=common.finite_float, default=None, metavar="T",
                    help="render only the frame at time T [s] as a PNG still")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing output (default: a named one is refused, the default "
+                        "name gets the next free NAME-2, NAME-3, ...)")
     common.add_video_options(p)
     p.set_defaults(func=run)
 
@@ -30,11 +34,11 @@ def run(args: argparse.Namespace) -> int:
     if log.recovery:
         print(f"quadsim: warning: {log.recovery}", file=sys.stderr)
     model = render.load_render_model(log.model_xml)
+    out = args.output or args.log.with_suffix(".png" if args.at is not None else ".mp4")
+    out = outputs.claim([out], explicit=args.output is not None, force=args.force, option="--output")[0]
     if args.at is not None:
-        out = args.output or args.log.with_suffix(".png")
         print(render.render_still(log.run, out, args.at, model=model, settings=settings))
         return 0
-    out = args.output or args.log.with_suffix(".mp4")
     result = render.render_run(log.run, out, model=model, settings=settings)
     print(f"{result.path}: {result.frames} frames {result.width}x{result.height} at {result.fps:g} fps "
           f"({result.video_seconds:.1f} s of video) in {result.seconds:.1f} s = "

@@ -1,0 +1,85 @@
+"""Output files: never overwritten silently, checked before any work, written whole or not at all.
+
+A run's outputs are chosen before it flies (:func:`claim`): a path the user named that already
+exists is refused unless ``force`` is given; a default name that is taken gets the next free
+numbered name instead (``NAME-2``, ``NAME-3``, ...), so ``quadsim fly`` run twice keeps both
+flights. Files that are only useful whole (videos) are written under a temporary name and moved
+into place at the end (:func:`replaced_atomically`), so an interrupted render leaves nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from quadsim.errors import QuadsimError
+
+
+class OutputError(QuadsimError):
+    """An output path that cannot or may not be written."""
+
+
+def check_writable(folder: Path, *, option: str) -> None:
+    """Create ``folder`` if needed and prove a file can be written in it (OutputError if not)."""
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise OutputError(f"cannot write into {folder}: {existing} is a file, not a folder; choose another {option}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".quadsim-probe-"):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise OutputError(f"cannot write into {folder}: {reason}; choose another {option}") from exc
+
+
+def claim(paths: Sequence[Path], *, explicit: bool, force: bool, option: str) -> list[Path]:
+    """The paths to write a set of related outputs to (a log and its video), checked up front.
+
+    Args:
+        paths: the wanted paths; numbered alternatives keep their suffixes.
+        explicit: the user named them (an existing one is then an error unless ``force``).
+        force: overwrite existing files.
+        option: the option that names them, for the error message (e.g. ``"--log"``).
+
+    Raises:
+        OutputError: a named path exists (and not ``force``), or a folder is not writable.
+    """
+    paths = [Path(p) for p in paths]
+    for folder in dict.fromkeys(p.parent for p in paths):
+        check_writable(folder, option=option)
+    for p in paths:
+        if p.is_dir():
+            raise OutputError(f"{p} is a folder; give {option} a file name")
+    taken = [p for p in paths if p.exists()]
+    if not taken or force:
+        return paths
+    if explicit:
+        raise OutputError(f"{taken[0]} already exists; pass --force to overwrite it or choose another {option}")
+    for n in itertools.count(2):
+        numbered = [p.with_name(f"{p.stem}-{n}{p.suffix}") for p in paths]
+        if not any(p.exists() for p in numbered):
+            return numbered
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+@contextlib.contextmanager
+def replaced_atomically(path: Path) -> Iterator[Path]:
+    """Yield a temporary path next to ``path`` (same suffix); on success it replaces ``path``.
+
+    On any exception (Ctrl-C included) the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".partial{path.suffix}")
+    os.close(fd)
+    partial = Path(name)
+    try:
+        yield partial
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
