@@ -9,9 +9,12 @@ RK4 over Ts; the problem is stated in :mod:`controllers.nmpc_model`. Two solver 
   solution;
 * ``ipopt``: the course's baseline, Opti + ipopt with tol 1e-3 (:mod:`controllers.nmpc_ipopt`).
 
-A failed solve never stops the flight: the controller then applies the previous plan shifted
-by one step (the plan's next input), marks the step ``fallback`` with the solver's reason, and
-the run summary counts such steps.
+A failed solve never stops the flight. The controller then applies the previous plan shifted
+by one step (the plan's next input) for up to ``fallback_plan_steps`` consecutive failures, and
+after that (or before any plan exists) the saturated LQR law of the hover linearization with
+the NMPC's own weights, which feeds back the measured state instead of replaying an open-loop
+plan that drifts from it. Such a step is marked ``fallback`` with the solver's reason and what
+was applied; the run summary counts them.
 """
 
 from __future__ import annotations
@@ -21,13 +24,15 @@ import dataclasses
 from typing import Literal
 
 import numpy as np
+import scipy.linalg
 
 from controllers.nmpc_ipopt import IpoptSolver
 from controllers.nmpc_model import Weights, discrete_model
 from controllers.nmpc_rti import RtiSolver
 from controllers.nmpc_solution import Plan
 from quadsim.dynamics import KINEMATICS, Kinematics
-from quadsim.quad import Quad
+from quadsim import state as S
+from quadsim.quad import Quad, c2d
 from quadsim.runner import Command, Diagnostics, WallClock
 
 SolverName = Literal["fast", "ipopt"]
@@ -52,6 +57,8 @@ class NmpcSettings:
         compile_model: fast path only: compile the model's Jacobians with gcc (cached under
             ~/.cache/quadsim; the first build takes seconds).
         ipopt_tol: ipopt path only: convergence tolerance (the course: 1e-3).
+        fallback_plan_steps: consecutive failed solves flown on the shifted previous plan before
+            the saturated LQR takes over (5 steps = 1 s of open loop at Ts = 0.2 s).
     """
 
     horizon: int = DEFAULT_HORIZON
@@ -64,8 +71,11 @@ class NmpcSettings:
     sqp_iterations: int = 1
     compile_model: bool = False
     ipopt_tol: float = 1e-3
+    fallback_plan_steps: int = 5
 
     def __post_init__(self) -> None:
+        if self.fallback_plan_steps < 0:
+            raise ValueError(f"fallback_plan_steps must be >= 0, got {self.fallback_plan_steps}")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1 step, got {self.horizon}")
         if not self.ts > 0:
@@ -102,6 +112,7 @@ class NonlinearMPC:
         else:
             self.solver = IpoptSolver(model, self.u_trim, self.u_min, self.u_max, **common,
                                       tol=settings.ipopt_tol)
+        self.lqr_gain = hover_lqr_gain(quad, settings.ts, settings.weights)
         self.name = f"nmpc-{settings.solver}"
         self.reset()
 
@@ -118,29 +129,39 @@ class NonlinearMPC:
     def reset(self) -> None:
         self.solver.reset()
         self._plan: Plan | None = None
+        self._failures = 0  # consecutive failed solves
 
     def step(self, x: np.ndarray, ref: np.ndarray, t: float) -> Command:
         """Rotor thrusts (4,) for measured state x (12,) and reference (x, y, z, yaw) at t [s]."""
         with WallClock() as clock:
             result = self.solver.solve(x, ref)
         if result.ok:
-            self._plan = result.plan
-            fallback = False
+            self._plan, self._failures, status = result.plan, 0, result.status
+            flown = self._plan
         else:
-            self._plan = self._fallback_plan(np.asarray(x, dtype=float))
-            fallback = True
+            self._failures += 1
+            if self._plan is not None and self._failures <= self.settings.fallback_plan_steps:
+                self._plan, how = self._plan.shifted(), "shifted plan"
+                flown = self._plan
+            else:  # no plan left to replay: the LQR from now until a solve succeeds
+                self._plan, how = None, "saturated LQR"
+                flown = self._lqr_plan(np.asarray(x, dtype=float), np.asarray(ref, dtype=float))
+            status = f"fallback ({how}): {result.status}"
         # The solvers keep u within the bounds up to their tolerances; clip the last 1e-9.
-        u = np.clip(self._plan.u[0], self.u_min, self.u_max)
-        status = result.status if result.ok else f"fallback (shifted plan): {result.status}"
+        u = np.clip(flown.u[0], self.u_min, self.u_max)
         return Command(u, Diagnostics(solve_ms=clock.ms, status=status, iterations=result.iterations,
-                                      predicted=self._plan.x.copy(), fallback=fallback))
+                                      predicted=flown.x.copy(), fallback=not result.ok))
 
-    def _fallback_plan(self, x: np.ndarray) -> Plan:
-        """The previous plan one step on; before any plan exists, hover thrust at x."""
-        if self._plan is not None:
-            return self._plan.shifted()
+    def lqr_input(self, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """The saturated hover LQR law: u = clip(u_trim - K (x - x_ref), u_min, u_max)."""
+        x_ref = np.zeros(S.NX)
+        x_ref[S.POS], x_ref[S.GAMMA] = ref[:3], ref[3]
+        return np.clip(self.u_trim - self.lqr_gain @ (x - x_ref), self.u_min, self.u_max)
+
+    def _lqr_plan(self, x: np.ndarray, ref: np.ndarray) -> Plan:
+        """The saturated LQR's input now; the plan holds it (the LQR predicts nothing)."""
         n = self.settings.horizon
-        return Plan(x=np.tile(x, (n + 1, 1)), u=np.tile(self.u_trim, (n, 1)))
+        return Plan(x=np.tile(x, (n + 1, 1)), u=np.tile(self.lqr_input(x, ref), (n, 1)))
 
     def config(self) -> dict:
         s = self.settings
@@ -149,8 +170,23 @@ class NonlinearMPC:
             "ts": s.ts, "kinematics": s.kinematics, "weights": dataclasses.asdict(s.weights),
             "tilt_limit": s.tilt_limit, "rk4_substeps": s.rk4_substeps,
             "sqp_iterations": s.sqp_iterations, "compile_model": s.compile_model, "ipopt_tol": s.ipopt_tol,
+            "fallback_plan_steps": s.fallback_plan_steps,
             "u_trim": self.u_trim.tolist(),
         }
+
+
+def hover_lqr_gain(quad: Quad, ts: float, weights: Weights) -> np.ndarray:
+    """K (4, 12) of the discrete LQR at hover with the NMPC's stage weights (its fallback law).
+
+    The angles and rates are unweighted, as in the NMPC's cost; they are detectable through the
+    positions, so the DARE has its stabilizing solution.
+    """
+    a, b = c2d(*quad.linearize(), ts)
+    q = np.zeros(S.NX)
+    q[S.POS], q[S.VEL], q[S.GAMMA] = weights.position, weights.velocity, weights.yaw
+    r = weights.input * np.eye(S.NU)
+    p = scipy.linalg.solve_discrete_are(a, b, np.diag(q), r)
+    return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
 
 
 def from_cli(quad: Quad, args: argparse.Namespace) -> NonlinearMPC:

@@ -20,7 +20,8 @@ from quadsim.cli import main
 from quadsim.cli.sweep_horizon import smallest_feasible, sweep
 from quadsim.dynamics import dynamics, rk4_step
 from quadsim.plants import make_plant
-from quadsim.references import LettersPath
+from quadsim.quad import c2d
+from quadsim.references import ConstantReference, LettersPath
 from quadsim.runner import simulate
 
 PATH_DURATION = 45.0  # Tf = 40 s of letters, then 5 s holding the final reference
@@ -126,10 +127,10 @@ def test_solver_failure_falls_back_to_the_shifted_plan_and_is_counted(quad):
 
     run = simulate(make_plant("analytic"), nmpc, LettersPath(), duration=3.0, sinks=[Recorder()])
     assert run.summary()["fallbacks"] == 4
-    _, u_trim = quad.trim()
     first = plans[0].diagnostics
-    assert first.fallback and "forced failure" in first.status
-    np.testing.assert_allclose(plans[0].u, u_trim)  # no plan yet: hover thrust
+    assert first.fallback and "forced failure" in first.status and "saturated LQR" in first.status
+    # No plan yet: the LQR law, towards the path's first corner (0, 1) from the origin.
+    np.testing.assert_allclose(plans[0].u, nmpc.lqr_input(np.zeros(S.NX), LettersPath()(0.0)))
     # Steps 6, 7, 8 (1-based calls) replay the plan of step 5, one step further each time.
     good = plans[4].diagnostics.predicted
     for j, k in enumerate((5, 6, 7), start=1):
@@ -137,6 +138,37 @@ def test_solver_failure_falls_back_to_the_shifted_plan_and_is_counted(quad):
         assert d.fallback and d.predicted.shape == (21, S.NX)
         np.testing.assert_allclose(d.predicted[: 21 - j], good[j:])
     assert not plans[8].diagnostics.fallback and run.status.value == "complete"
+
+
+def test_lqr_fallback_gain_is_the_dare_solution_and_stabilizes(quad):
+    nmpc = NonlinearMPC(quad, NmpcSettings(horizon=10))
+    a, b = c2d(*quad.linearize(), 0.2)
+    # Independent check of the gain: value iteration of the Riccati recursion converges to it.
+    w = nmpc.settings.weights
+    q = np.diag([0, 0, 0, 0, 0, w.yaw, w.velocity, w.velocity, w.velocity, w.position, w.position, w.position])
+    r = w.input * np.eye(4)
+    p = q.copy()
+    for _ in range(3000):
+        k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+        p = q + a.T @ p @ (a - b @ k)
+    np.testing.assert_allclose(nmpc.lqr_gain, k, atol=1e-6)
+    assert np.abs(np.linalg.eigvals(a - b @ nmpc.lqr_gain)).max() < 1.0
+
+
+def test_persistent_solver_failure_hands_over_from_the_plan_to_the_lqr(quad):
+    """Every solve from the 4th on fails: 5 steps on the shifted plan, then the saturated LQR
+    flies the quad to the target on MuJoCo."""
+    nmpc = NonlinearMPC(quad, NmpcSettings(horizon=20))
+    nmpc.solver = _FailingOn(nmpc.solver, set(range(4, 1000)))
+    target = (0.5, -0.5, 0.5, 0.3)
+    run = simulate(make_plant("mujoco"), nmpc, ConstantReference(target), duration=12.0)
+    statuses = [d.status for d in run.diagnostics]
+    assert all(d.fallback for d in run.diagnostics[3:]) and not any(d.fallback for d in run.diagnostics[:3])
+    assert all("shifted plan" in s for s in statuses[3:8])
+    assert all("saturated LQR" in s for s in statuses[8:])
+    assert run.status.value == "complete" and run.summary()["fallbacks"] == len(run.u) - 3
+    final = run.x[-1]
+    np.testing.assert_allclose(final[[S.X, S.Y, S.Z, S.GAMMA]], target, atol=0.02)
 
 
 def test_plan_shift_repeats_the_tail():
