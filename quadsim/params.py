@@ -128,10 +128,36 @@ def validate_model(model: mujoco.MjModel) -> None:
             raise ModelError(f"actuator {i} gear must be (0 0 kF 0 0 +-kM) with kF > 0, got {gear}")
         if not model.actuator_ctrllimited[i]:
             raise ModelError(f"actuator {i} needs a ctrlrange (the rotor thrust limits)")
+    _check_rotor_layout(model)
     if not np.allclose(model.body_ipos[body], 0.0) or not np.allclose(model.body_iquat[body], [1, 0, 0, 0]):
         raise ModelError(f"body '{BODY_NAME}' needs an explicit inertial at its origin along its axes")
     if not np.allclose(model.opt.gravity[:2], 0.0) or model.opt.gravity[2] >= 0:
         raise ModelError("gravity must point along world -z")
+
+
+def _check_rotor_layout(model: mujoco.MjModel) -> None:
+    """The thrust/moment map must allow hover and yaw control: a wrong rotor sign is a model bug.
+
+    Neighbouring rotors spin opposite ways, so the yaw reaction signs (gear[5]) alternate around
+    the frame; and equal thrusts must give no net moment (hover at equal thrust, as trim assumes).
+    """
+    sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s) for s in ROTOR_SITES]
+    pos, gear = model.site_pos[sites], model.actuator_gear[:4]
+    yaw_sign = np.sign(gear[:, 5])
+    around = np.argsort(np.arctan2(pos[:, 1], pos[:, 0]))
+    signs = yaw_sign[around]
+    if np.any(signs == 0) or np.any(signs == np.roll(signs, 1)):
+        symbol = {1.0: "+", -1.0: "-", 0.0: "0"}
+        got = ", ".join(f"{ROTOR_SITES[i]} {symbol[float(yaw_sign[i])]}" for i in range(4))
+        raise ModelError(f"rotor yaw-moment signs (actuator gear[5]) must alternate around the frame, got {got}; "
+                         "neighbouring rotors spin opposite ways: flip the wrong sign")
+    force = np.zeros((4, 3))
+    force[:, 2] = gear[:, 2]
+    moment = (np.cross(pos, force) + np.outer(gear[:, 5], [0.0, 0.0, 1.0])).sum(axis=0)
+    scale = float(np.abs(gear[:, 2]).max() * np.linalg.norm(pos, axis=1).max() + np.abs(gear[:, 5]).max())
+    if np.abs(moment).max() > 1e-9 * scale:
+        raise ModelError(f"equal rotor thrusts give a net moment {moment.round(6).tolist()}; place the rotors and "
+                         "their gains symmetrically about the centre of mass so that the quad can hover")
 
 
 def params_from_model(model: mujoco.MjModel) -> QuadParams:

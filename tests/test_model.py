@@ -57,7 +57,17 @@ def test_a_wrong_yaw_sign_is_caught():
     wrenches = _rotor_wrenches(model)
     assert not np.allclose(wrenches, COURSE_T, atol=1e-9)
     assert wrenches[3, 0] == pytest.approx(-11.0)
-    assert not np.allclose(params_from_model(model).input_map, COURSE_T)
+    # The model checker refuses it before any parameter is read from it.
+    with pytest.raises(ModelError, match=r"must alternate around the frame, got thrust1 -, thrust2 -"):
+        params_from_model(model)
+
+
+def test_rotors_that_cannot_hover_at_equal_thrust_are_refused():
+    xml = (MODELS_DIR / "quadrotor.xml").read_text()
+    shifted = xml.replace('name="thrust1" pos="0.2 0 0"', 'name="thrust1" pos="0.3 0 0"')
+    assert shifted != xml
+    with pytest.raises(ModelError, match="equal rotor thrusts give a net moment"):
+        params_from_model(mujoco.MjModel.from_xml_string(shifted))
 
 
 def test_hover_keyframe_is_an_equilibrium(mj_model):
