@@ -104,11 +104,12 @@ class OffsetFreeMPC:
 
     def __init__(self, quad: Quad, *, poles=DEFAULT_POLES, settings: MPCSettings = MPCSettings(),
                  ts: float = 0.2, patience: int = 5) -> None:
+        # The observer first: bad poles are refused before the MPC's costly build.
+        self.observer = DisturbanceObserver(quad.decompose(ts)[self.SUBSYSTEM], poles)
         self.linear = MergedLinearMPC(quad, settings=settings, ts=ts, patience=patience)
         self._mpc = self.linear.mpcs[self.SUBSYSTEM]
         self._states = list(self._mpc.sub.states)
         self._v_index = list(self.linear.mpcs).index(self.SUBSYSTEM)
-        self.observer = DisturbanceObserver(self._mpc.sub, poles)
         self.reset()
 
     def reset(self) -> None:

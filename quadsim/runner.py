@@ -262,6 +262,20 @@ class Run:
         return out
 
 
+def check_control_period(plant, ts: float) -> None:
+    """Raise ValueError unless ts > 0 is a whole multiple of the plant's physics step (if it has one)."""
+    if not ts > 0:
+        raise ValueError(f"Ts must be > 0 s, got {ts}")
+    physics_dt = getattr(plant, "timestep", None)
+    if physics_dt is not None:
+        n = round(ts / physics_dt)
+        if n < 1 or abs(n * physics_dt - ts) > 1e-9:
+            raise ValueError(
+                f"Ts = {ts} s is not a whole multiple of the physics step {physics_dt} s; "
+                f"choose e.g. Ts = {max(n, 1) * physics_dt:g} s"
+            )
+
+
 def simulate(
     plant,
     controller: Controller,
@@ -288,16 +302,9 @@ def simulate(
         ValueError: when ts is not a whole multiple of the plant's physics step, duration/ts
             are not positive, or the start lies outside ``volume``.
     """
-    if not (ts > 0 and duration > 0):
-        raise ValueError(f"ts and duration must be > 0 s, got ts={ts}, duration={duration}")
-    physics_dt = getattr(plant, "timestep", None)
-    if physics_dt is not None:
-        n = round(ts / physics_dt)
-        if n < 1 or abs(n * physics_dt - ts) > 1e-9:
-            raise ValueError(
-                f"Ts = {ts} s is not a whole multiple of the physics step {physics_dt} s; "
-                f"choose e.g. Ts = {max(n, 1) * physics_dt:g} s"
-            )
+    if not duration > 0:
+        raise ValueError(f"duration must be > 0 s, got {duration}")
+    check_control_period(plant, ts)
     steps = int(round(duration / ts))
     x = np.zeros(S.NX) if x0 is None else np.asarray(x0, dtype=float)
     if volume is not None and not volume.contains(x[S.POS]):

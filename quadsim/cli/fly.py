@@ -17,7 +17,7 @@ from quadsim.log import McapSink
 from quadsim.params import load_model
 from quadsim.quad import Quad
 from quadsim.render import render_run
-from quadsim.runner import RunStatus, simulate
+from quadsim.runner import RunStatus, check_control_period, simulate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     plant = common.build_plant(args)
+    check_control_period(plant, args.ts)  # before the controller's build, which takes a while
     reference, x0 = common.build_reference(args)
     quad = Quad(args.model)  # the controller's model: nominal, it knows no disturbance
     controller = common.build_controller(args.controller, quad, args)
