@@ -1,7 +1,8 @@
 """Plants: the MuJoCo physics and the analytic course model behind one small interface.
 
 A plant holds the 12-state, applies rotor thrusts with zero-order hold over a period and
-reports faults. Disturbances (an input bias on every rotor, an extra payload mass) are plant
+reports faults. Disturbances (an input bias on every rotor, an extra payload mass, the body's
+mass and inertia scaled: a plant that is not the one the controller was designed for) are plant
 settings: the controller does not know them.
 """
 
@@ -19,7 +20,7 @@ import scipy.integrate
 from quadsim import state as S
 from quadsim.dynamics import Kinematics, dynamics
 from quadsim.errors import QuadsimError
-from quadsim.params import QuadParams, load_model, params_from_model
+from quadsim.params import BODY_NAME, QuadParams, load_model, params_from_model
 
 # Fine samples inside each control period, for smooth replay and video [s].
 DEFAULT_SAMPLE_DT = 0.02
@@ -33,16 +34,49 @@ class Disturbance:
     Attributes:
         bias: added to every rotor's thrust command (course units; the course used -0.1).
         payload: extra mass [kg] carried at the centre of mass (mass and inertia change).
+        mass_scale: factor on the body's own mass (a plant perturbation; 1 = nominal).
+        inertia_scale: factor on the body's principal moments of inertia (1 = nominal).
+
+    The body is scaled first, then the payload is added to it (see :meth:`apply`).
     """
 
     bias: float = 0.0
     payload: float = 0.0
+    mass_scale: float = 1.0
+    inertia_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.bias):
             raise ValueError("bias must be a finite number")
         if not (np.isfinite(self.payload) and self.payload >= 0):
             raise ValueError(f"payload must be a mass >= 0 kg, got {self.payload}")
+        for name in ("mass_scale", "inertia_scale"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a factor > 0 (1 = nominal), got {value}")
+
+    @property
+    def changes_body(self) -> bool:
+        """True when the plant's mass or inertia differ from the model's."""
+        return bool(self.payload) or self.mass_scale != 1.0 or self.inertia_scale != 1.0
+
+    def apply(self, nominal: QuadParams) -> QuadParams:
+        """The vehicle the plant flies: ``nominal`` with the body scaled, then the payload added."""
+        scaled = dataclasses.replace(
+            nominal, mass=nominal.mass * self.mass_scale,
+            inertia=tuple(float(i * self.inertia_scale) for i in nominal.inertia),
+        )
+        return scaled.with_payload(self.payload) if self.payload else scaled
+
+    @classmethod
+    def of_body(cls, logged: dict) -> "Disturbance":
+        """The body changes (payload, scales) of a logged disturbance, without its bias.
+
+        Replays feed the logged applied thrusts, which already include the bias.
+        """
+        return cls(payload=float(logged.get("payload") or 0.0),
+                   mass_scale=float(logged.get("mass_scale") or 1.0),
+                   inertia_scale=float(logged.get("inertia_scale") or 1.0))
 
 
 class Plant(Protocol):
@@ -116,7 +150,7 @@ class MujocoPlant:
 
     Args:
         model: compiled MjModel, MJCF path, or None for models/scene.xml (copied).
-        disturbance: input bias and payload.
+        disturbance: input bias, payload and body perturbation.
         sample_dt: spacing of the fine samples kept for replay/video [s]; a multiple of the
             physics timestep.
     """
@@ -131,17 +165,16 @@ class MujocoPlant:
         sample_dt: float = DEFAULT_SAMPLE_DT,
     ) -> None:
         model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
-        # A private copy: a payload must never change the caller's model.
+        # A private copy: a payload or a perturbation must never change the caller's model.
         self.model = copy.deepcopy(model)
         self.disturbance = disturbance
-        nominal = params_from_model(self.model)
-        if disturbance.payload:
-            body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "quad")
-            loaded = nominal.with_payload(disturbance.payload)
+        if disturbance.changes_body:
+            body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, BODY_NAME)
+            loaded = disturbance.apply(params_from_model(self.model))
             self.model.body_mass[body] = loaded.mass
             self.model.body_inertia[body] = loaded.inertia
         self.data = mujoco.MjData(self.model)
-        if disturbance.payload:
+        if disturbance.changes_body:
             mujoco.mj_setConst(self.model, self.data)
         self.params = params_from_model(self.model)
         self.timestep = float(self.model.opt.timestep)
@@ -212,7 +245,7 @@ class AnalyticPlant:
     Args:
         kinematics: ``"course"`` (the course model) or ``"rigid"`` (exact Euler kinematics).
         model: MJCF the parameters (and the ground height, for crash detection) come from.
-        disturbance: input bias and payload.
+        disturbance: input bias, payload and body perturbation.
         sample_dt: spacing of the fine samples [s].
         rtol, atol: integrator tolerances (DOP853).
     """
@@ -231,8 +264,7 @@ class AnalyticPlant:
         self.kinematics = kinematics
         self.name = "analytic" if kinematics == "course" else "rigid"
         self.disturbance = disturbance
-        nominal = params_from_model(model)
-        self.params = nominal.with_payload(disturbance.payload) if disturbance.payload else nominal
+        self.params = disturbance.apply(params_from_model(model))
         self.ground_height = _ground_height(model)
         self.sample_dt = sample_dt
         self.rtol, self.atol = rtol, atol

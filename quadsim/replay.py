@@ -1,8 +1,8 @@
 """Open-loop replay of a log: the logged applied thrusts fed through a plant from the logged start.
 
 The logged ``u_applied`` already contain the input bias (and the rotor limits), so the replay
-plant gets no bias; the payload is a property of the vehicle and is applied again, from the
-log's metadata. The plant is built from the log's attached MJCF, so a log alone is enough.
+plant gets no bias; the payload and the body's mass and inertia scales are properties of the
+vehicle and are applied again, from the log's metadata. The plant is built from the log's attached MJCF, so a log alone is enough.
 
 Replaying a MuJoCo log through MuJoCo reproduces it (MuJoCo is deterministic); through the
 analytic models the divergence measures how far the course model is from the physics along
@@ -91,8 +91,7 @@ def replay_log(log: Log | str | Path, plant: str = "mujoco") -> Replay:
     run = log.run
     if not len(run.t):
         raise ValueError("the log holds no flight to replay")
-    payload = float(log.disturbance.get("payload") or 0.0)
-    sim = make_plant(plant, model=_model(log), disturbance=Disturbance(payload=payload))
+    sim = make_plant(plant, model=_model(log), disturbance=Disturbance.of_body(log.disturbance))
     # The exact start state given to the run (a 12-state round trip through MuJoCo's quaternion
     # could differ from it in the last bit), else the first logged state.
     x0 = np.asarray(run.info.get("x0", run.x[0]), dtype=float)

@@ -16,6 +16,8 @@ from quadsim.cli import main
     ["fly", "--horizon", "0"],
     ["fly", "--ts", "0.123"],                                   # not a multiple of the 5 ms step
     ["fly", "--payload", "-1"],
+    ["fly", "--mass-scale", "0"],
+    ["fly", "--inertia-scale", "-1"],
     ["fly", "--model", "no/such/scene.xml"],
     ["fly", "--controller", "offset-free", "--poles", "0.1", "0.2", "1.5"],
     ["check", "--model", "no/such/scene.xml"],

@@ -108,3 +108,42 @@ def test_a_non_finite_command_is_a_fault_not_a_silent_reset_or_a_hang(mj_model, 
     plant.reset(np.zeros(12))
     plant.step(np.array([0.7, np.nan, 0.7, 0.7]), 0.2)
     assert plant.fault() and plant.fault().startswith("nan")
+
+
+@pytest.mark.parametrize("name", ["mujoco", "analytic", "rigid"])
+@pytest.mark.parametrize(("mass_scale", "payload"), [(1.25, 0.0), (0.5, 1.0)])
+def test_hover_thrust_scales_with_the_perturbed_mass(mj_model, name, mass_scale, payload):
+    # Hover needs 4 kF u = m g per rotor command u: m = 8 * mass_scale + payload [kg], kF = 28.
+    mass = 8.0 * mass_scale + payload
+    u_hover = np.full(4, mass * 9.81 / 112)
+    plant = make_plant(name, model=mj_model, disturbance=Disturbance(mass_scale=mass_scale, payload=payload))
+    plant.reset(np.zeros(12))
+    x = plant.step(u_hover, 1.0)
+    assert abs(x[S.Z_DOT]) < 1e-9 and abs(x[S.Z]) < 1e-9
+    assert plant.params.mass == pytest.approx(mass)
+    nominal = make_plant(name, model=mj_model)
+    nominal.reset(np.zeros(12))
+    assert nominal.step(u_hover, 0.2)[S.Z_DOT] == pytest.approx((112 * u_hover[0] / 8 - 9.81) * 0.2, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", ["mujoco", "rigid"])
+def test_inertia_scale_divides_the_angular_acceleration(mj_model, name):
+    # A roll moment from rotors 2 and 4 (the +-y arms) about the body x axis: omega_dot = M / Ixx.
+    u = U_TRIM + np.array([0.0, 0.01, 0.0, -0.01])
+    rates = {}
+    for scale in (1.0, 2.0):
+        plant = make_plant(name, model=mj_model, disturbance=Disturbance(inertia_scale=scale))
+        plant.reset(np.zeros(12))
+        rates[scale] = plant.step(u, 0.01)[S.OMEGA]
+    assert rates[1.0][0] == pytest.approx(0.2 * 28 * 0.02 / 10 * 0.01, rel=1e-6)  # arm kF du / Ixx * t
+    np.testing.assert_allclose(rates[2.0], rates[1.0] / 2.0, rtol=1e-6, atol=1e-15)
+
+
+def test_body_perturbations_are_refused_unless_positive_and_leave_the_callers_model(mj_model):
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(ValueError, match="mass_scale must be a factor > 0"):
+            Disturbance(mass_scale=bad)
+        with pytest.raises(ValueError, match="inertia_scale must be a factor > 0"):
+            Disturbance(inertia_scale=bad)
+    MujocoPlant(mj_model, disturbance=Disturbance(mass_scale=2.0, inertia_scale=3.0))
+    assert mj_model.body_mass[1] == 8.0 and mj_model.body_inertia[1, 2] == 15.0

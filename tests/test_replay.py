@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -16,7 +17,7 @@ from quadsim.references import LettersPath
 from quadsim.replay import replay_log
 from quadsim.runner import simulate
 
-DISTURBED = Disturbance(bias=-0.05, payload=0.5)
+DISTURBED = Disturbance(bias=-0.05, payload=0.5, mass_scale=1.1, inertia_scale=0.9)
 
 
 def _fly(path, plant="mujoco", disturbance=DISTURBED, duration=3.0):
@@ -24,7 +25,7 @@ def _fly(path, plant="mujoco", disturbance=DISTURBED, duration=3.0):
     reference = LettersPath(tf=4.0)
     controller = PDController(make_plant("analytic").params)
     info = {"controller": {"name": "pd"}, "plant": plant.name,
-            "disturbance": {"bias": disturbance.bias, "payload": disturbance.payload},
+            "disturbance": dataclasses.asdict(disturbance),
             "reference": reference.config()}
     return simulate(plant, controller, reference, ts=0.2, duration=duration, info=info,
                     sinks=[McapSink(path)])
@@ -97,7 +98,7 @@ def test_fly_writes_a_log_that_reads_back_as_the_run(tmp_path, monkeypatch, caps
     monkeypatch.setitem(common.CONTROLLERS, "pd", ("flight_helpers", "from_cli"))
     log = tmp_path / "fly.mcap"
     argv = ["fly", "--controller", "pd", "--duration", "2", "--tf", "3", "--bias", "-0.05",
-            "--payload", "0.5", "--log", str(log), "--no-video", "--json"]
+            "--payload", "0.5", "--mass-scale", "1.1", "--inertia-scale", "0.9", "--log", str(log), "--no-video", "--json"]
     assert cli.main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["log"] == str(log) and "video" not in summary
@@ -109,7 +110,7 @@ def test_fly_writes_a_log_that_reads_back_as_the_run(tmp_path, monkeypatch, caps
     for name in ("t", "x", "u", "u_applied", "fine_t", "fine_x", "ref"):
         assert np.array_equal(getattr(back, name), getattr(again, name)), name
     assert back.info["controller"]["name"] == "pd"
-    assert back.info["disturbance"] == {"bias": -0.05, "payload": 0.5}
+    assert back.info["disturbance"] == {"bias": -0.05, "payload": 0.5, "mass_scale": 1.1, "inertia_scale": 0.9}
 
 
 def test_fly_reports_a_crash_and_logs_it(tmp_path, monkeypatch, capsys):

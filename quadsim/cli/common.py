@@ -67,7 +67,7 @@ def nominal_quad() -> Quad:
 
 
 def add_plant_options(parser: argparse.ArgumentParser) -> None:
-    """--plant, --model and the disturbances (--bias, --payload)."""
+    """--plant, --model and the disturbances (--bias, --payload, --mass-scale, --inertia-scale)."""
     parser.add_argument("--plant", choices=PLANTS, default="mujoco",
                         help="mujoco (physics, default), analytic (course model) or rigid")
     parser.add_argument("--model", default=None, metavar="MJCF", help="scene MJCF (default models/scene.xml)")
@@ -75,6 +75,10 @@ def add_plant_options(parser: argparse.ArgumentParser) -> None:
                         help="thrust bias added to every rotor (the course used -0.1)")
     parser.add_argument("--payload", type=finite_float, default=0.0, metavar="KG",
                         help="extra mass carried at the centre of mass [kg]")
+    parser.add_argument("--mass-scale", type=positive_float, default=1.0, metavar="FACTOR",
+                        help="plant perturbation: the body's mass times FACTOR (the controller keeps the nominal)")
+    parser.add_argument("--inertia-scale", type=positive_float, default=1.0, metavar="FACTOR",
+                        help="plant perturbation: the body's moments of inertia times FACTOR")
 
 
 def add_controller_options(parser: argparse.ArgumentParser) -> None:
@@ -98,7 +102,7 @@ def build_plant(args: argparse.Namespace):
     """The plant chosen by :func:`add_plant_options`' options, with its disturbances."""
     if args.payload < 0:
         raise QuadsimError(f"--payload must be >= 0 kg, got {args.payload}")
-    plant = make_plant(args.plant, model=args.model, disturbance=Disturbance(bias=args.bias, payload=args.payload))
+    plant = make_plant(args.plant, model=args.model, disturbance=disturbance(args))
     check_can_hover(plant)
     return plant
 
@@ -121,6 +125,12 @@ def flight_volume(args: argparse.Namespace) -> FlightVolume:
         return FlightVolume((v[0], v[2], v[4]), (v[1], v[3], v[5]))
     except ValueError:
         raise QuadsimError(f"--volume needs XMIN < XMAX, YMIN < YMAX and ZMIN < ZMAX, got {' '.join(map(str, v))}") from None
+
+
+def disturbance(args: argparse.Namespace) -> Disturbance:
+    """The plant's disturbances from :func:`add_plant_options`' options."""
+    return Disturbance(bias=args.bias, payload=args.payload, mass_scale=getattr(args, "mass_scale", 1.0),
+                       inertia_scale=getattr(args, "inertia_scale", 1.0))
 
 
 def build_reference(args: argparse.Namespace):

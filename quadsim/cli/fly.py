@@ -7,6 +7,7 @@ rendered to renders/NAME.mp4 at the end.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -63,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     info = {
         "controller": {"name": args.controller, **controller.config()},
         "plant": plant.name,
-        "disturbance": {"bias": args.bias, "payload": args.payload},
+        "disturbance": dataclasses.asdict(common.disturbance(args)),
         "reference": reference.config(),
     }
     volume = common.flight_volume(args)
