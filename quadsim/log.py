@@ -344,21 +344,30 @@ def read_log(path: str | Path, *, warn: bool = True) -> Log:
     if fmt not in READABLE_FORMATS:
         raise LogError(f"{path} is a quadsim log in format {fmt or '(none)'}, which this quadsim cannot read "
                        f"(it reads {', '.join(READABLE_FORMATS)}); open it with the quadsim version that wrote it")
-    meta = {k: (v if k in ("format", "created", "git", "model") else json.loads(v))
-            for k, v in metadata[RUN_METADATA].items()}
     renamed = RENAMED_STATUSES.get(fmt, {})
     for message in messages["/run/status"]:
         message["status"] = renamed.get(message["status"], message["status"])
     xml = attachments.get(MODEL_ATTACHMENT)
-    run = _assemble(messages, meta)
+    try:
+        meta = {k: (v if k in ("format", "created", "git", "model") else json.loads(v))
+                for k, v in metadata[RUN_METADATA].items()}
+        run = _assemble(messages, meta)
+    except (ValueError, KeyError, TypeError, AttributeError, IndexError) as exc:
+        # The metadata record has no checksum (chunks do): damage there shows up as nonsense.
+        raise LogError(f"{path} has a corrupted run description ({type(exc).__name__}: {exc}); "
+                       "it cannot be read, re-fly the run or restore the file") from exc
+    if xml is not None:
+        try:
+            xml = xml.decode()
+        except UnicodeDecodeError:  # the flight data is intact; only the drawing model is lost
+            xml, problem = None, problem or "the attached model is corrupted (the default scene is used)"
     if not complete and not problem:
         problem = "the file ends without its footer"
     complete = complete and not problem  # e.g. a footer followed by a damaged end magic
     recovery = "" if complete else recovery_message(path, run, size, offset, chunks, problem)
     if recovery and warn:
         warnings.warn(recovery, LogRecoveryWarning, stacklevel=2)
-    return Log(run=run, metadata=meta, model_xml=None if xml is None else xml.decode(),
-               complete=complete, problem=problem, recovery=recovery)
+    return Log(run=run, metadata=meta, model_xml=xml, complete=complete, problem=problem, recovery=recovery)
 
 
 def _describe(exc: Exception, *, at_end: bool) -> str:
