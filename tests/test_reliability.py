@@ -101,6 +101,17 @@ def test_fly_refuses_bad_input_with_one_line_and_writes_nothing(case, tmp_path, 
     assert not log.exists() and not log.with_suffix(".mp4").exists()
 
 
+def test_other_commands_refuse_unwritable_output_folders_before_working(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for argv in (["figures", "fig10", "--out", str(blocker / "figs")], ["compare", "--out", str(blocker / "cmp")]):
+        assert "is a file, not a folder" in _refused(argv, capsys)
+    log = _short_log(tmp_path)
+    log.with_suffix(".mp4").write_bytes(b"an older video")
+    err = _refused(["render", str(log), "--output", str(log.with_suffix(".mp4"))], capsys)
+    assert "already exists" in err and log.with_suffix(".mp4").read_bytes() == b"an older video"
+
+
 @pytest.mark.parametrize("argv, words", [
     (["figures", "fig99"], ["unknown figure(s) fig99", "choose from", "linear-regulation"]),
     (["bench", "warp"], ["unknown benchmark(s) warp", "choose from", "linear"]),

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from matplotlib.figure import Figure
 
-from quadsim import compare, plots
+from quadsim import compare, outputs, plots
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
 from quadsim.log import read_log
@@ -67,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None and any(flight_options):
         raise QuadsimError("with a LOG nothing is flown: drop --controllers, --plants, --duration, "
                            "--skip-closed-loop, --bias and --payload")
+    if not args.no_plots:  # refuse an unwritable folder before the minutes of flying
+        outputs.check_writable(args.out, option="--out")
     result = _from_log(args) if args.log is not None else _fly(args, load_model(args.model))
     model = result["model"]
     result["predictions"] = _predictions(result["runs"])

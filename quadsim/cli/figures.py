@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from quadsim import outputs
 from quadsim.cli import common
 
 FIGURE_MODULES = ("quadsim.cli.figures_linear", "quadsim.cli.figures_offset_free", "quadsim.cli.figures_nmpc")
@@ -28,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(figures))
         return 0
     selected = common.select(figures, args.names, "figure(s)", "figures")
-    args.out.mkdir(parents=True, exist_ok=True)
+    outputs.check_writable(args.out, option="--out")  # figures are regenerated in place
     for name in selected:
         for path in figures[name](args.out):
             print(f"{name}: wrote {path}")
