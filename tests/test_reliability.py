@@ -154,6 +154,20 @@ def test_an_output_folder_that_cannot_be_written_is_refused_before_flying(tmp_pa
         outputs.claim([tmp_path], explicit=True, force=False, option="--log")
 
 
+def test_an_interrupted_write_leaves_the_old_file_and_no_partial_one(tmp_path):
+    video = tmp_path / "flight.mp4"
+    video.write_bytes(b"the previous video")
+    with pytest.raises(KeyboardInterrupt):
+        with outputs.replaced_atomically(video) as partial:
+            assert partial.suffix == ".mp4" and partial.parent == tmp_path
+            partial.write_bytes(b"half a vid")
+            raise KeyboardInterrupt
+    assert video.read_bytes() == b"the previous video" and [p.name for p in tmp_path.iterdir()] == ["flight.mp4"]
+    with outputs.replaced_atomically(video) as partial:
+        partial.write_bytes(b"the new video")
+    assert video.read_bytes() == b"the new video" and len(list(tmp_path.iterdir())) == 1
+
+
 def test_logs_that_cannot_be_read_get_one_line(tmp_path, capsys):
     not_mcap = tmp_path / "notes.mcap"
     not_mcap.write_text("hello\n")

@@ -78,18 +78,22 @@ def run(args: argparse.Namespace) -> int:
     if run_.status is not RunStatus.COMPLETE:
         print(f"quadsim: the run ended early ({run_.status.value}): {run_.reason or run_.status.message}; "
               f"logged up to there in {log_path}", file=sys.stderr)
-    if video is not None and run_.status is not RunStatus.INTERRUPTED:
+    interrupted = run_.status is RunStatus.INTERRUPTED
+    if video is not None and not interrupted:
         try:
             result = render_run(run_, video, model=load_model(args.model), settings=settings)
             written["video"] = str(result.path)
         except GLUnavailable as exc:  # the flight and its log are the product; the video is optional
             print(f"quadsim: video skipped: {exc}", file=sys.stderr)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM while rendering: no partial video is left
+            print("quadsim: video interrupted; render it later with quadsim render", file=sys.stderr)
+            interrupted = True
     summary = {**run_.summary(), **written}
     if args.json:
         common.print_json(summary)
     else:
         common.print_table(list(summary.items()), ("quantity", "value"))
-    if run_.status is RunStatus.INTERRUPTED:
+    if interrupted:
         return 130  # the shell's code for a Ctrl-C'd command
     return 0 if run_.status is RunStatus.COMPLETE else 1
 
