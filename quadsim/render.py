@@ -70,7 +70,12 @@ class VideoSettings:
 
 @dataclasses.dataclass(frozen=True)
 class RenderResult:
-    """What a render produced: the file, the frame count and size, and the wall time [s]."""
+    """What a render produced: the file, the frame count and size, and the wall time [s].
+
+    ``frame_ms`` holds each frame's drawing time [ms] (scene, overlays, caption; not the
+    encoding) and ``encode_cpu_s`` the CPU time of the ffmpeg process that encoded them (it
+    runs beside the drawing, so the two overlap in wall time).
+    """
 
     path: Path
     frames: int
@@ -79,6 +84,8 @@ class RenderResult:
     fps: float
     seconds: float
     backend: str
+    frame_ms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0), repr=False)
+    encode_cpu_s: float | None = None
 
     @property
     def video_seconds(self) -> float:
@@ -341,7 +348,8 @@ def render_run(run: Run, out: str | Path, *, model: mujoco.MjModel | None = None
     drawer = FrameRenderer(run, model, settings)
     times = frame_times(run, settings.fps)
     positions, quats = interpolate_poses(run, times)
-    start = time.perf_counter()
+    start, children = time.perf_counter(), _children_cpu_s()
+    frame_ms = np.empty(len(times))
     # Encoded under a temporary name: an interrupted or failed render leaves no half video.
     with replaced_atomically(out) as partial:
         writer = imageio_ffmpeg.write_frames(
@@ -350,14 +358,25 @@ def render_run(run: Run, out: str | Path, *, model: mujoco.MjModel | None = None
             output_params=["-crf", str(settings.crf), "-preset", "veryfast", "-movflags", "+faststart"])
         writer.send(None)  # starts ffmpeg
         try:
-            for t, p, q in tqdm(zip(times, positions, quats), total=len(times), unit="frame", desc="render",
-                                disable=None if progress else True, leave=False):
-                writer.send(drawer.frame(float(t), p, q))
+            for i, (t, p, q) in enumerate(tqdm(zip(times, positions, quats), total=len(times), unit="frame",
+                                               desc="render", disable=None if progress else True, leave=False)):
+                frame_start = time.perf_counter()
+                image = drawer.frame(float(t), p, q)
+                frame_ms[i] = (time.perf_counter() - frame_start) * 1e3
+                writer.send(image)
         finally:
-            writer.close()
+            writer.close()  # waits for ffmpeg, so its CPU time is counted among the children's
             drawer.close()
     return RenderResult(out, len(times), settings.width, settings.height, settings.fps,
-                        time.perf_counter() - start, drawer.backend)
+                        time.perf_counter() - start, drawer.backend, frame_ms, _children_cpu_s() - children)
+
+
+def _children_cpu_s() -> float:
+    """CPU time [s] of this process's finished child processes (ffmpeg, once closed)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def render_still(run: Run, out: str | Path, t: float, *, model: mujoco.MjModel | None = None,

@@ -1,7 +1,7 @@
-"""``quadsim bench nmpc nmpc-step``: NMPC solve time per step, ours against do-mpc, in one run.
+"""``quadsim bench nmpc nmpc_step``: NMPC solve time per step, ours against do-mpc, in one run.
 
 Every controller flies the same problem on the MuJoCo plant: the letters path (45 s, 225
-steps; ``nmpc``) or a step from rest to (1, 1, 1) m (10 s; ``nmpc-step``), with the same
+steps; ``nmpc``) or a step from rest to (1, 1, 1) m (10 s; ``nmpc_step``), with the same
 prediction model (RK4 of the course f over Ts = 0.2 s), horizon N = 40, cost and thrust bounds. The time per step is the wall time of the controller's optimization
 (everything the controller does to turn a measured state into thrusts). One-time costs
 (building the solver, compiling) are reported in their own columns, never in the per-step
@@ -112,35 +112,38 @@ class DoMpcController:
         return {"kind": "do-mpc", "horizon": self._horizon}
 
 
-def _fly(controller, reference, duration: float) -> Run:
+QUICK_DURATION, QUICK_HORIZON = 2.0, 10  # `--quick`: 10 steps, N = 10, no compiler
+
+
+def fly(controller, reference, duration: float) -> Run:
+    """``controller`` along ``reference`` on the MuJoCo plant for ``duration`` seconds."""
     return simulate(make_plant("mujoco"), controller, reference, duration=duration)
 
 
-def _row(label: str, run: Run, *, build_s: float, compile_s: float) -> dict:
+def timing(run: Run) -> dict:
+    """Per-step solve time (median, p99, max) [ms], tracking and how the run ended."""
     s = run.summary()
     solve = run.solve_ms
     return {
-        "controller": label,
         "median_ms": float(np.median(solve)),
         "p99_ms": float(np.percentile(solve, 99)),
         "max_ms": float(solve.max()),
-        "build_s": build_s,
-        "compile_s": compile_s,
-        "path_rmse_m": s.get("path_rmse_m"),
+        "rmse_m": s.get("path_rmse_m"),
         "final_error_m": s.get("final_position_error_m"),
         "fallbacks": s["fallbacks"],
+        "status": s["status"],
     }
 
 
-def _compiled_nmpc(quad: Quad) -> tuple[NonlinearMPC, float]:
+def _compiled_nmpc(quad: Quad, horizon: int) -> tuple[NonlinearMPC, float]:
     """The fast NMPC with its model compiled into an empty cache (so the compile is timed),
     then built again from that cache; returns the cached one and the compile time [s]."""
     previous = os.environ.get("QUADSIM_CACHE")
     with tempfile.TemporaryDirectory() as cache:
         os.environ["QUADSIM_CACHE"] = cache
         try:
-            cold = NonlinearMPC(quad, NmpcSettings(compile_model=True))
-            cached = NonlinearMPC(quad, NmpcSettings(compile_model=True))
+            cold = NonlinearMPC(quad, NmpcSettings(horizon=horizon, compile_model=True))
+            cached = NonlinearMPC(quad, NmpcSettings(horizon=horizon, compile_model=True))
         finally:
             if previous is None:
                 os.environ.pop("QUADSIM_CACHE")
@@ -149,41 +152,45 @@ def _compiled_nmpc(quad: Quad) -> tuple[NonlinearMPC, float]:
     return cached, cold.compile_s
 
 
-def _compare(reference, duration: float) -> list[dict]:
-    """Fast path (no compiler, and compiled), ipopt baseline and do-mpc on one reference."""
-    quad = Quad()
-    rows = []
-    fast = NonlinearMPC(quad)
-    rows.append(_row("nmpc fast (rti+hpipm)", _fly(fast, reference, duration), build_s=fast.build_s,
-                     compile_s=0.0))
-    compiled, compile_s = _compiled_nmpc(quad)
-    rows.append(_row("nmpc fast, model compiled (gcc -O2)", _fly(compiled, reference, duration),
-                     build_s=compiled.build_s, compile_s=compile_s))
-    ipopt = NonlinearMPC(quad, NmpcSettings(solver="ipopt"))
-    rows.append(_row("nmpc ipopt (Opti, tol 1e-3)", _fly(ipopt, reference, duration), build_s=ipopt.build_s,
-                     compile_s=0.0))
+def nmpc_controllers(quad: Quad, *, horizon: int, compiled: bool) -> dict[str, tuple[object, float]]:
+    """Implementation name -> (controller, compile time [s]); do-mpc only when installed."""
+    out: dict[str, tuple[object, float]] = {"quadsim": (NonlinearMPC(quad, NmpcSettings(horizon=horizon)), 0.0)}
+    if compiled:
+        out["quadsim-compiled"] = _compiled_nmpc(quad, horizon)
+    out["quadsim-ipopt"] = (NonlinearMPC(quad, NmpcSettings(horizon=horizon, solver="ipopt")), 0.0)
     try:
-        do_mpc = DoMpcController(quad)
+        out["do-mpc"] = (DoMpcController(quad, horizon=horizon), 0.0)
     except ImportError:
-        missing = {k: None for k in rows[0] if k != "controller"}
-        rows.append({"controller": "do-mpc: not installed (pip install -e '.[bench]')", **missing})
-    else:
-        rows.append(_row("do-mpc (ipopt, tol 1e-3)", _fly(do_mpc, reference, duration),
-                         build_s=do_mpc.build_s, compile_s=0.0))
-    do_mpc_ms = rows[-1]["median_ms"]
-    for row in rows:
-        row["do_mpc_over_this"] = do_mpc_ms / row["median_ms"] if do_mpc_ms and row["median_ms"] else None
-    return rows
+        pass
+    return out
 
 
-def bench_nmpc_path(args: argparse.Namespace) -> list[dict]:
+def _compare(args: argparse.Namespace, reference, duration: float) -> dict[str, dict]:
+    """Fast path (no compiler, and compiled), ipopt baseline and do-mpc on one reference."""
+    quick = getattr(args, "quick", False)
+    horizon = QUICK_HORIZON if quick else NmpcSettings.horizon
+    duration = QUICK_DURATION if quick else duration
+    results = {}
+    for name, (controller, compile_s) in nmpc_controllers(Quad(), horizon=horizon, compiled=not quick).items():
+        results[name] = {**timing(fly(controller, reference, duration)), "build_s": controller.build_s,
+                         "compile_s": compile_s}
+    if "do-mpc" not in results:
+        results["do-mpc"] = {"error": "do-mpc not installed (pip install -e '.[bench]')"}
+    do_mpc_ms = results["do-mpc"].get("median_ms")
+    for row in results.values():
+        if do_mpc_ms and "median_ms" in row:
+            row["do_mpc_over_this"] = do_mpc_ms / row["median_ms"]
+    return results
+
+
+def bench_nmpc_path(args: argparse.Namespace) -> dict[str, dict]:
     """The letters path, 45 s (225 steps)."""
-    return _compare(LettersPath(), PATH_DURATION)
+    return _compare(args, LettersPath(), PATH_DURATION)
 
 
-def bench_nmpc_step(args: argparse.Namespace) -> list[dict]:
+def bench_nmpc_step(args: argparse.Namespace) -> dict[str, dict]:
     """A simple reference: from rest at the origin to (1, 1, 1) m, 10 s (50 steps)."""
-    return _compare(ConstantReference((1.0, 1.0, 1.0, 0.0), name="step"), STEP_DURATION)
+    return _compare(args, ConstantReference((1.0, 1.0, 1.0, 0.0), name="step"), STEP_DURATION)
 
 
-BENCHMARKS = {"nmpc": bench_nmpc_path, "nmpc-step": bench_nmpc_step}
+BENCHMARKS = {"nmpc": bench_nmpc_path, "nmpc_step": bench_nmpc_step}

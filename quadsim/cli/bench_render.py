@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from quadsim.cli import common
 from quadsim.log import McapSink, read_run
 from quadsim.plants import make_plant
@@ -23,6 +25,7 @@ from quadsim.runner import simulate
 
 TF = 40.0
 HD_SECONDS = 2.0  # an HD sample this long: a full HD render on a CPU takes minutes
+QUICK_SECONDS = 0.4  # `--quick`: a few frames of each
 
 
 def _flight(sinks=(), repeats: int = 1) -> tuple[float, object]:
@@ -40,9 +43,8 @@ def _flight(sinks=(), repeats: int = 1) -> tuple[float, object]:
     return best, run
 
 
-def bench_log(_args: argparse.Namespace) -> list[dict]:
+def bench_log(_args: argparse.Namespace) -> dict[str, dict]:
     """The 40 s path flown with and without the MCAP sink: write overhead, log size, read time."""
-    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         plain, run = _flight(repeats=2)
         path = Path(tmp) / "bench.mcap"
@@ -51,13 +53,13 @@ def bench_log(_args: argparse.Namespace) -> list[dict]:
         start = time.perf_counter()
         back = read_run(path)
         read_s = time.perf_counter() - start
-        rows.append({
+        row = {
             "flight_s": TF, "steps": steps, "sim_wall_s": round(plain, 3), "sim+log_wall_s": round(logged, 3),
             "log_ms_per_step": round((logged - plain) / steps * 1e3, 3),
             "log_kB": round(path.stat().st_size / 1024, 1), "read_run_s": round(read_s, 3),
             "messages_per_step": None if not len(back.u) else round(_messages(path) / steps, 1),
-        })
-    return rows
+        }
+    return {"mcap": row}
 
 
 def _messages(path: Path) -> int:
@@ -67,26 +69,35 @@ def _messages(path: Path) -> int:
         return make_reader(f).get_summary().statistics.message_count
 
 
-def bench_render(_args: argparse.Namespace) -> list[dict]:
-    """Video of the 40 s path at the default settings (and 2 s in HD): frames/s against real time."""
+def bench_render(args: argparse.Namespace) -> dict[str, dict]:
+    """Video of the 40 s path at the default settings (and 2 s in HD): frames/s against real time.
+
+    Per setting: the drawing time per frame (median, p99, max) and the frames drawn per second
+    of drawing, the encoder's (ffmpeg's) CPU time, and the wall time of the whole render with
+    the video seconds it produced per wall second (> 1: faster than real time).
+    """
     from quadsim.render import VideoSettings, render_run
 
     _, run = _flight()
-    rows = []
+    quick = getattr(args, "quick", False)
+    results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, settings, clip in (
-            ("default", VideoSettings(), None),
-            ("hd", VideoSettings(width=1920, height=1080, quality="high"), HD_SECONDS),
+            ("default", VideoSettings(), QUICK_SECONDS if quick else None),
+            ("hd", VideoSettings(width=1920, height=1080, quality="high"), QUICK_SECONDS if quick else HD_SECONDS),
         ):
             part = run if clip is None else _clip(run, clip)
             result = render_run(part, Path(tmp) / f"{label}.mp4", settings=settings, progress=False)
-            rows.append({
-                "settings": f"{label} {settings.width}x{settings.height}@{settings.fps:g} {settings.quality}",
-                "video_s": round(result.video_seconds, 2), "frames": result.frames,
-                "wall_s": round(result.seconds, 2), "frames_per_s": round(result.frames / result.seconds, 1),
-                "x_real_time": round(result.realtime_factor, 2), "backend": result.backend,
-            })
-    return rows
+            frame_ms = result.frame_ms
+            results[label] = {
+                "settings": f"{settings.width}x{settings.height}@{settings.fps:g} {settings.quality}",
+                "median_ms": float(np.median(frame_ms)), "p99_ms": float(np.percentile(frame_ms, 99)),
+                "max_ms": float(frame_ms.max()), "frames": result.frames,
+                "frames_per_s": result.frames / (frame_ms.sum() / 1e3), "encode_cpu_s": result.encode_cpu_s,
+                "wall_s": result.seconds, "video_s": result.video_seconds, "x_real_time": result.realtime_factor,
+                "backend": result.backend,
+            }
+    return results
 
 
 def _clip(run, seconds: float):
