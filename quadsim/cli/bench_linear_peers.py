@@ -179,7 +179,7 @@ class SparseOsqp:
         lo, hi = self.lo.copy(), self.hi.copy()
         lo[: self.n] = hi[: self.n] = self.a_t @ x0_t  # first dynamics row: x_1 - B u_0 = A x_0
         self.solver.update(l=lo, u=hi)
-        result = self.solver.solve()
+        result = self.solver.solve(raise_error=False)  # a failure is counted, not raised
         states = result.x[: self.N * self.n].reshape(self.N, self.n) @ self.s.T
         plan = np.vstack([dx0, states]) + xs
         return float(result.x[self.N * self.n]), plan, result.info.status_val == 1
