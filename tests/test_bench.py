@@ -35,7 +35,8 @@ def test_quick_problems_have_active_constraints():
                                                               bench_linear_peers.QUICK_DURATION)
     fresh = {name: SubsystemMPC(mpc.sub, limits=mpc.limits, settings=mpc.settings)
              for name, mpc in controller.mpcs.items()}
-    active = sum(any(fresh[name].solve(x, r).iterations > 0 for name, (x, r) in step.items()) for step in problems)
+    active = sum(any(fresh[name].solve(x, r).iterations > 0 for name, (x, r) in step.items())
+                 for step in problems)
     assert len(problems) == 15 and active >= 3
 
 

@@ -61,7 +61,8 @@ def _per_call_ms(call, repeats: int) -> np.ndarray:
 
 
 def _stats(ms: np.ndarray, physics_steps_per_call: int) -> dict:
-    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
+            "max_ms": float(ms.max()),
             "steps_per_s": physics_steps_per_call * len(ms) / (ms.sum() / 1e3)}
 
 

@@ -61,14 +61,16 @@ _REF_INDEX = {"x": 0, "y": 1, "z": 2, "yaw": 3}
 Solve = Callable[[np.ndarray, float], tuple[float, np.ndarray, bool]]
 
 
-def record_problems(horizon: int, duration: float) -> tuple[MergedLinearMPC, list[dict[str, tuple[np.ndarray, float]]]]:
+Problems = list[dict[str, tuple[np.ndarray, float]]]  # per step: subsystem -> (sub-state, reference)
+
+
+def record_problems(horizon: int, duration: float) -> tuple[MergedLinearMPC, Problems]:
     """Fly the path once; return the controller and, per step, each subsystem's (state, reference)."""
     controller = MergedLinearMPC(Quad(), settings=MPCSettings(horizon=horizon))
     run = simulate(make_plant("mujoco"), controller, LettersPath(), duration=duration)
-    problems = [
-        {name: (x[list(mpc.sub.states)], float(ref[_REF_INDEX[name]])) for name, mpc in controller.mpcs.items()}
-        for x, ref in zip(run.x[:-1], run.ref[:-1])
-    ]
+    mpcs = controller.mpcs.items()
+    problems = [{name: (x[list(mpc.sub.states)], float(ref[_REF_INDEX[name]])) for name, mpc in mpcs}
+                for x, ref in zip(run.x[:-1], run.ref[:-1])]
     return controller, problems
 
 
@@ -81,7 +83,8 @@ def deviation(mpc: SubsystemMPC, x: np.ndarray, r: float) -> tuple[np.ndarray, n
     """(x - x_s, x_s) for reference r, refusing targets that would move the peers' fixed bounds."""
     xs, us = mpc.target(r)
     if us != 0.0 or np.any(xs[tilt_rows(mpc)] != 0.0) or mpc.target_scale(r) != 1.0:
-        raise ValueError(f"subsystem {mpc.sub.name}: target for r = {r} moves the bounds; the peers assume it does not")
+        raise ValueError(f"subsystem {mpc.sub.name}: the target for r = {r} moves the bounds, "
+                         "which the peers' fixed bounds assume it does not")
     return x - xs, xs
 
 
@@ -150,7 +153,8 @@ class SparseOsqp:
         scale[tilt] = [mpc.limits.x_max[i] for i in tilt]  # x = S x_tilde: the tilt in units of its bound
         s, s_inv = np.diag(scale), np.diag(1 / scale)
         a_t, b_t = s_inv @ a @ s, s_inv @ b
-        cost = sp.block_diag([sp.kron(sp.eye(N - 1), s @ mpc.Q @ s), s @ mpc.P @ s, mpc.R * sp.eye(N)], format="csc")
+        cost = sp.block_diag([sp.kron(sp.eye(N - 1), s @ mpc.Q @ s), s @ mpc.P @ s, mpc.R * sp.eye(N)],
+                             format="csc")
         # Dynamics: x_1 = A x_0 + B u_0 (x_0 enters through the bounds), x_{k+1} - A x_k - B u_k = 0.
         dyn_x = sp.eye(N * n) - sp.kron(sp.eye(N, k=-1), a_t)
         dyn_u = -sp.kron(sp.eye(N), b_t)
@@ -166,7 +170,8 @@ class SparseOsqp:
         n_tilt = len(tilt) * (N - 1)
         self.lo = np.concatenate([np.zeros(N * n), -np.ones(n_tilt), np.full(len(term), -np.inf),
                                   np.full(N, mpc.limits.u_min)])
-        self.hi = np.concatenate([np.zeros(N * n), np.ones(n_tilt), mpc.terminal.h, np.full(N, mpc.limits.u_max)])
+        self.hi = np.concatenate([np.zeros(N * n), np.ones(n_tilt), mpc.terminal.h,
+                                  np.full(N, mpc.limits.u_max)])
         self.mpc, self.n, self.N, self.s, self.a_t = mpc, n, N, s, a_t
         self.solver = osqp.OSQP()
         self.solver.setup(cost, np.zeros(cost.shape[0]), self.A, self.lo, self.hi, verbose=False,
@@ -266,7 +271,8 @@ class CasadiOpti:
             cost += _quadratic(ca, X[:, k], mpc.Q) + mpc.R * U[:, k] ** 2
         opti.subject_to(ca.mtimes(ca.DM(mpc.terminal.H), X[:, N]) <= ca.DM(mpc.terminal.h))
         opti.minimize(cost + _quadratic(ca, X[:, N], mpc.P))
-        opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "warm_start_init_point": "yes"})
+        opti.solver("ipopt", {"print_time": False},
+                    {"print_level": 0, "sb": "yes", "warm_start_init_point": "yes"})
         self.mpc, self.opti, self.X, self.U, self.x0 = mpc, opti, X, U, x0
 
     def solve(self, x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
@@ -303,7 +309,7 @@ def _quadsim_solver(mpc: SubsystemMPC) -> Solve:
     return solve
 
 
-def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: list[dict],
+def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: Problems,
              reference: list[dict[str, float]] | None) -> dict:
     """Solve every recorded step with one implementation's subsystem solvers."""
     times, u0s, du, tilt, failed = [], [], 0.0, 0.0, 0
@@ -333,7 +339,8 @@ def bench_linear_mpc(args: argparse.Namespace) -> dict[str, dict]:
     quick = getattr(args, "quick", False)
     horizon = QUICK_HORIZON if quick else MPCSettings.horizon
     controller, problems = record_problems(horizon, QUICK_DURATION if quick else DURATION)
-    ours = _measure({name: _quadsim_solver(mpc) for name, mpc in controller.mpcs.items()}, controller, problems, None)
+    quadsim = {name: _quadsim_solver(mpc) for name, mpc in controller.mpcs.items()}
+    ours = _measure(quadsim, controller, problems, None)
     results = {"quadsim": ours}
     for label, peer in PEERS.items():
         try:

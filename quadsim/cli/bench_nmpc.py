@@ -154,7 +154,8 @@ def _compiled_nmpc(quad: Quad, horizon: int) -> tuple[NonlinearMPC, float]:
 
 def nmpc_controllers(quad: Quad, *, horizon: int, compiled: bool) -> dict[str, tuple[object, float]]:
     """Implementation name -> (controller, compile time [s]); do-mpc only when installed."""
-    out: dict[str, tuple[object, float]] = {"quadsim": (NonlinearMPC(quad, NmpcSettings(horizon=horizon)), 0.0)}
+    out: dict[str, tuple[object, float]] = {
+        "quadsim": (NonlinearMPC(quad, NmpcSettings(horizon=horizon)), 0.0)}
     if compiled:
         out["quadsim-compiled"] = _compiled_nmpc(quad, horizon)
     out["quadsim-ipopt"] = (NonlinearMPC(quad, NmpcSettings(horizon=horizon, solver="ipopt")), 0.0)
@@ -171,7 +172,8 @@ def _compare(args: argparse.Namespace, reference, duration: float) -> dict[str, 
     horizon = QUICK_HORIZON if quick else NmpcSettings.horizon
     duration = QUICK_DURATION if quick else duration
     results = {}
-    for name, (controller, compile_s) in nmpc_controllers(Quad(), horizon=horizon, compiled=not quick).items():
+    controllers = nmpc_controllers(Quad(), horizon=horizon, compiled=not quick)
+    for name, (controller, compile_s) in controllers.items():
         results[name] = {**timing(fly(controller, reference, duration)), "build_s": controller.build_s,
                          "compile_s": compile_s}
     if "do-mpc" not in results:

@@ -84,7 +84,8 @@ def bench_render(args: argparse.Namespace) -> dict[str, dict]:
     with tempfile.TemporaryDirectory() as tmp:
         for label, settings, clip in (
             ("default", VideoSettings(), QUICK_SECONDS if quick else None),
-            ("hd", VideoSettings(width=1920, height=1080, quality="high"), QUICK_SECONDS if quick else HD_SECONDS),
+            ("hd", VideoSettings(width=1920, height=1080, quality="high"),
+             QUICK_SECONDS if quick else HD_SECONDS),
         ):
             part = run if clip is None else _clip(run, clip)
             result = render_run(part, Path(tmp) / f"{label}.mp4", settings=settings, progress=False)
@@ -94,7 +95,8 @@ def bench_render(args: argparse.Namespace) -> dict[str, dict]:
                 "median_ms": float(np.median(frame_ms)), "p99_ms": float(np.percentile(frame_ms, 99)),
                 "max_ms": float(frame_ms.max()), "frames": result.frames,
                 "frames_per_s": result.frames / (frame_ms.sum() / 1e3), "encode_cpu_s": result.encode_cpu_s,
-                "wall_s": result.seconds, "video_s": result.video_seconds, "x_real_time": result.realtime_factor,
+                "wall_s": result.seconds, "video_s": result.video_seconds,
+                "x_real_time": result.realtime_factor,
                 "backend": result.backend,
             }
     return results
