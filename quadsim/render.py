@@ -358,8 +358,9 @@ def render_run(run: Run, out: str | Path, *, model: mujoco.MjModel | None = None
             output_params=["-crf", str(settings.crf), "-preset", "veryfast", "-movflags", "+faststart"])
         writer.send(None)  # starts ffmpeg
         try:
-            for i, (t, p, q) in enumerate(tqdm(zip(times, positions, quats), total=len(times), unit="frame",
-                                               desc="render", disable=None if progress else True, leave=False)):
+            frames = tqdm(zip(times, positions, quats), total=len(times), unit="frame", desc="render",
+                          disable=None if progress else True, leave=False)
+            for i, (t, p, q) in enumerate(frames):
                 frame_start = time.perf_counter()
                 image = drawer.frame(float(t), p, q)
                 frame_ms[i] = (time.perf_counter() - frame_start) * 1e3

@@ -30,7 +30,8 @@ step). Implementations:
   (``warm_start_init_point``).
 
 Reported per implementation: the wall time of the four solves of a control step (median, p99,
-max over the flight), ``max_du`` (the largest |u0 - quadsim's u0| in any of them; <= 1e-4
+max over the flight), the same as this thread's CPU time (on a shared machine the difference is
+time spent waiting for a core), ``max_du`` (the largest |u0 - quadsim's u0| in any of them; <= 1e-4
 required), the largest violation of |tilt| <= 0.035 in any plan, and the failed solves.
 """
 
@@ -312,13 +313,14 @@ def _quadsim_solver(mpc: SubsystemMPC) -> Solve:
 def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: Problems,
              reference: list[dict[str, float]] | None) -> dict:
     """Solve every recorded step with one implementation's subsystem solvers."""
-    times, u0s, du, tilt, failed = [], [], 0.0, 0.0, 0
+    times, cpu_times, u0s, du, tilt, failed = [], [], [], 0.0, 0.0, 0
     for k, step in enumerate(problems):
-        total, u0_step = 0.0, {}
+        total, cpu, u0_step = 0.0, 0.0, {}
         for name, (x, r) in step.items():
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.thread_time()
             u0, plan, ok = solvers[name](x, r)
             total += time.perf_counter() - start
+            cpu += time.thread_time() - start_cpu
             failed += not ok
             u0_step[name] = u0
             if reference is not None:
@@ -327,10 +329,12 @@ def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: P
             for i in tilt_rows(mpc):
                 tilt = max(tilt, np.abs(plan[1:, i]).max() - mpc.limits.x_max[i])
         times.append(total * 1e3)
+        cpu_times.append(cpu * 1e3)
         u0s.append(u0_step)
-    times = np.array(times)
+    times, cpu_times = np.array(times), np.array(cpu_times)
     return {"median_ms": float(np.median(times)), "p99_ms": float(np.percentile(times, 99)),
-            "max_ms": float(times.max()), "max_du": du, "max_tilt_violation_rad": max(tilt, 0.0),
+            "max_ms": float(times.max()), "cpu_median_ms": float(np.median(cpu_times)),
+            "cpu_p99_ms": float(np.percentile(cpu_times, 99)), "max_du": du, "max_tilt_violation_rad": max(tilt, 0.0),
             "failed_solves": failed, "u0": u0s}
 
 

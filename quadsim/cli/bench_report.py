@@ -19,6 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from quadsim import outputs
+
 BEGIN = "<!-- quadsim bench: generated, begin -->"
 END = "<!-- quadsim bench: generated, end -->"
 PACKAGES = ("quadsim", "mujoco", "numpy", "scipy", "casadi", "proxsuite", "osqp", "do-mpc")
@@ -82,6 +84,8 @@ TARGETS: tuple[tuple[str, str, Callable[[dict], float | None], str, float], ...]
     ("linear_mpc", "largest max_du of the peers", _largest_du, "<=", 1e-4),
     ("linear_mpc", "quadsim median step [ms]", _value("linear_mpc", "quadsim", "median_ms"), "<=", 0.3),
     ("linear_mpc", "quadsim p99 step [ms]", _value("linear_mpc", "quadsim", "p99_ms"), "<=", 1.0),
+    # The same on this thread's CPU time: what the code costs when the shared machine makes it wait.
+    ("linear_mpc", "quadsim p99 step, CPU time [ms]", _value("linear_mpc", "quadsim", "cpu_p99_ms"), "<=", 1.0),
     ("nmpc", "do-mpc / quadsim, median step", _ratio("nmpc", "do-mpc", "quadsim"), ">=", 10.0),
     ("nmpc", "quadsim RMSE / do-mpc RMSE (equal or better)", _ratio("nmpc", "quadsim", "do-mpc", "rmse_m"),
      "<=", 1.01),
@@ -158,10 +162,14 @@ def _existing(path: Path) -> str:
 
 
 def check_writable(path: str | Path) -> None:
-    """Raise ValueError unless ``write_block`` will be able to update ``path``."""
+    """Raise (OutputError, ValueError) unless ``write_block`` will be able to update ``path``.
+
+    Updating the block in place is what ``--write`` is for, so an existing file needs no --force.
+    """
     path = Path(path)
-    if not os.access(path.parent if str(path.parent) else Path("."), os.W_OK) or path.is_dir():
-        raise ValueError(f"cannot write {path}: not a file in a writable folder")
+    outputs.check_writable(path.parent, option="--write")
+    if path.is_dir():
+        raise outputs.OutputError(f"{path} is a folder; give --write a file name")
     _existing(path)
 
 
@@ -174,6 +182,5 @@ def write_block(path: str | Path, block: str) -> None:
         text = head + block + rest.split(END, 1)[1]
     else:
         text = text.rstrip("\n") + ("\n\n" if text else "") + block + "\n"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)  # never a half-written file
+    with outputs.replaced_atomically(path) as partial:  # never a half-written file
+        partial.write_text(text)
