@@ -334,7 +334,8 @@ def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: P
     times, cpu_times = np.array(times), np.array(cpu_times)
     return {"median_ms": float(np.median(times)), "p99_ms": float(np.percentile(times, 99)),
             "max_ms": float(times.max()), "cpu_median_ms": float(np.median(cpu_times)),
-            "cpu_p99_ms": float(np.percentile(cpu_times, 99)), "max_du": du, "max_tilt_violation_rad": max(tilt, 0.0),
+            "cpu_p99_ms": float(np.percentile(cpu_times, 99)), "max_du": du,
+            "max_tilt_violation_rad": max(tilt, 0.0),
             "failed_solves": failed, "u0": u0s}
 
 

@@ -85,7 +85,8 @@ TARGETS: tuple[tuple[str, str, Callable[[dict], float | None], str, float], ...]
     ("linear_mpc", "quadsim median step [ms]", _value("linear_mpc", "quadsim", "median_ms"), "<=", 0.3),
     ("linear_mpc", "quadsim p99 step [ms]", _value("linear_mpc", "quadsim", "p99_ms"), "<=", 1.0),
     # The same on this thread's CPU time: what the code costs when the shared machine makes it wait.
-    ("linear_mpc", "quadsim p99 step, CPU time [ms]", _value("linear_mpc", "quadsim", "cpu_p99_ms"), "<=", 1.0),
+    ("linear_mpc", "quadsim p99 step, CPU time [ms]", _value("linear_mpc", "quadsim", "cpu_p99_ms"),
+     "<=", 1.0),
     ("nmpc", "do-mpc / quadsim, median step", _ratio("nmpc", "do-mpc", "quadsim"), ">=", 10.0),
     ("nmpc", "quadsim RMSE / do-mpc RMSE (equal or better)", _ratio("nmpc", "quadsim", "do-mpc", "rmse_m"),
      "<=", 1.01),
