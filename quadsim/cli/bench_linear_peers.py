@@ -30,7 +30,7 @@ step). Implementations:
   (``warm_start_init_point``).
 
 Reported per implementation: the wall time of the four solves of a control step (median, p99,
-max over the flight), the same as this thread's CPU time (on a shared machine the difference is
+max over the flight; reading a peer's plan back for the tilt check is not timed), the same as this thread's CPU time (on a shared machine the difference is
 time spent waiting for a core), ``max_du`` (the largest |u0 - quadsim's u0| in any of them; <= 1e-4
 required), the largest violation of |tilt| <= 0.035 in any plan, and the failed solves.
 """
@@ -40,7 +40,7 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
-from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 import scipy.linalg
@@ -58,8 +58,16 @@ DURATION = 40.0
 QUICK_DURATION, QUICK_HORIZON = 3.0, 10  # `--quick`: the first 15 steps, N = 10
 _REF_INDEX = {"x": 0, "y": 1, "z": 2, "yaw": 3}
 
-# (first input, plan's absolute sub-states (N+1, n), solved?) for a sub-state and reference.
-Solve = Callable[[np.ndarray, float], tuple[float, np.ndarray, bool]]
+
+
+class Peer(Protocol):
+    """One implementation's solver of one subsystem's problems."""
+
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
+        """(first input, solved?) for sub-state x and reference r; the timed part."""
+
+    def plan(self) -> np.ndarray:
+        """The last solve's predicted absolute sub-states (N+1, n), read after the timing."""
 
 
 Problems = list[dict[str, tuple[np.ndarray, float]]]  # per step: subsystem -> (sub-state, reference)
@@ -125,7 +133,7 @@ class TextbookProxsuite:
         qp.solve()
         return qp
 
-    def solve(self, x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
         """One step; a failure gets ours' treatment: a fresh solver (its warm start is poisoned)
         and one retry."""
         dx0, xs = deviation(self.mpc, x, r)
@@ -137,9 +145,13 @@ class TextbookProxsuite:
             if ok:
                 break
             self.qp = self._build()
-        du = self.qp.results.x
-        plan = (self.phi @ dx0 + self.gamma @ du).reshape(-1, self.n) + xs
-        return float(du[0]), plan, ok
+        self._last = dx0, xs, self.qp.results.x.copy()
+        return float(self._last[2][0]), ok
+
+    def plan(self) -> np.ndarray:
+        """The predicted sub-states of the last solve."""
+        dx0, xs, du = self._last
+        return (self.phi @ dx0 + self.gamma @ du).reshape(-1, self.n) + xs
 
 
 class SparseOsqp:
@@ -178,7 +190,7 @@ class SparseOsqp:
         self.solver.setup(cost, np.zeros(cost.shape[0]), self.A, self.lo, self.hi, verbose=False,
                           eps_abs=1e-6, eps_rel=1e-6, polishing=True, warm_starting=True, max_iter=4000)
 
-    def solve(self, x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
         """One step: only the first dynamics row's bounds (A x_0) change."""
         dx0, xs = deviation(self.mpc, x, r)
         x0_t = np.linalg.solve(self.s, dx0)
@@ -186,9 +198,13 @@ class SparseOsqp:
         lo[: self.n] = hi[: self.n] = self.a_t @ x0_t  # first dynamics row: x_1 - B u_0 = A x_0
         self.solver.update(l=lo, u=hi)
         result = self.solver.solve(raise_error=False)  # a failure is counted, not raised
-        states = result.x[: self.N * self.n].reshape(self.N, self.n) @ self.s.T
-        plan = np.vstack([dx0, states]) + xs
-        return float(result.x[self.N * self.n]), plan, result.info.status_val == 1
+        self._last = dx0, xs, result.x
+        return float(result.x[self.N * self.n]), result.info.status_val == 1
+
+    def plan(self) -> np.ndarray:
+        """The predicted sub-states of the last solve (scaled back)."""
+        dx0, xs, z = self._last
+        return np.vstack([dx0, z[: self.N * self.n].reshape(self.N, self.n) @ self.s.T]) + xs
 
 
 def _quadratic(ca, v, weight: np.ndarray):
@@ -238,7 +254,7 @@ class DoMpc:
         ctrl.setup()
         self.mpc, self.ctrl, self.N, self._started = mpc, ctrl, N, False
 
-    def solve(self, x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
         """One ``make_step``; do-mpc warm-starts from its previous solution itself."""
         dx0, xs = deviation(self.mpc, x, r)
         if not self._started:
@@ -246,8 +262,13 @@ class DoMpc:
             self.ctrl.set_initial_guess()
             self._started = True
         u0 = float(np.asarray(self.ctrl.make_step(dx0.reshape(-1, 1))).ravel()[0])
-        plan = np.array([np.asarray(self.ctrl.opt_x_num["_x", k, 0, -1]).ravel() for k in range(self.N + 1)])
-        return u0, plan + xs, bool(self.ctrl.solver_stats.get("success", False))
+        self._xs = xs
+        return u0, bool(self.ctrl.solver_stats.get("success", False))
+
+    def plan(self) -> np.ndarray:
+        """The predicted sub-states of the last ``make_step`` (from do-mpc's solution struct)."""
+        states = [np.asarray(self.ctrl.opt_x_num["_x", k, 0, -1]).ravel() for k in range(self.N + 1)]
+        return np.array(states) + self._xs
 
 
 class CasadiOpti:
@@ -276,7 +297,7 @@ class CasadiOpti:
                     {"print_level": 0, "sb": "yes", "warm_start_init_point": "yes"})
         self.mpc, self.opti, self.X, self.U, self.x0 = mpc, opti, X, U, x0
 
-    def solve(self, x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
         """``opti.solve()``, then the solution becomes the next initial guess."""
         dx0, xs = deviation(self.mpc, x, r)
         opti = self.opti
@@ -287,12 +308,17 @@ class CasadiOpti:
             sol, ok = opti.debug, False
         opti.set_initial(sol.value_variables())
         opti.set_initial(opti.lam_g, sol.value(opti.lam_g))
-        plan = np.asarray(sol.value(self.X)).reshape(self.mpc.sub.nx, -1).T
-        return float(sol.value(self.U[0, 0])), plan + xs, ok
+        self._last = sol, xs
+        return float(sol.value(self.U[0, 0])), ok
+
+    def plan(self) -> np.ndarray:
+        """The predicted sub-states of the last solve."""
+        sol, xs = self._last
+        return np.asarray(sol.value(self.X)).reshape(self.mpc.sub.nx, -1).T + xs
 
 
 # Peers by implementation name; each needs its optional package (the `bench` extra).
-PEERS: dict[str, type] = {
+PEERS: dict[str, type[Peer]] = {
     "proxsuite-textbook": TextbookProxsuite,
     "osqp": SparseOsqp,
     "do-mpc": DoMpc,
@@ -300,17 +326,23 @@ PEERS: dict[str, type] = {
 }
 
 
-def _quadsim_solver(mpc: SubsystemMPC) -> Solve:
-    ours = SubsystemMPC(mpc.sub, limits=mpc.limits, settings=mpc.settings)
+class QuadsimPeer:
+    """quadsim's own :class:`SubsystemMPC`, fresh (its own warm start), behind the Peer interface."""
 
-    def solve(x: np.ndarray, r: float) -> tuple[float, np.ndarray, bool]:
-        sol = ours.solve(x, r)
-        return sol.u, sol.x_pred, not sol.fallback
+    def __init__(self, mpc: SubsystemMPC) -> None:
+        self.mpc = SubsystemMPC(mpc.sub, limits=mpc.limits, settings=mpc.settings)
 
-    return solve
+    def solve(self, x: np.ndarray, r: float) -> tuple[float, bool]:
+        """One step; the plan is part of every solve (the controller logs it)."""
+        self._last = self.mpc.solve(x, r)
+        return self._last.u, not self._last.fallback
+
+    def plan(self) -> np.ndarray:
+        """The predicted sub-states of the last solve."""
+        return self._last.x_pred
 
 
-def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: Problems,
+def _measure(peers: dict[str, Peer], controller: MergedLinearMPC, problems: Problems,
              reference: list[dict[str, float]] | None) -> dict:
     """Solve every recorded step with one implementation's subsystem solvers."""
     times, cpu_times, u0s, du, tilt, failed = [], [], [], 0.0, 0.0, 0
@@ -318,9 +350,10 @@ def _measure(solvers: dict[str, Solve], controller: MergedLinearMPC, problems: P
         total, cpu, u0_step = 0.0, 0.0, {}
         for name, (x, r) in step.items():
             start, start_cpu = time.perf_counter(), time.thread_time()
-            u0, plan, ok = solvers[name](x, r)
+            u0, ok = peers[name].solve(x, r)
             total += time.perf_counter() - start
             cpu += time.thread_time() - start_cpu
+            plan = peers[name].plan()
             failed += not ok
             u0_step[name] = u0
             if reference is not None:
@@ -344,16 +377,16 @@ def bench_linear_mpc(args: argparse.Namespace) -> dict[str, dict]:
     quick = getattr(args, "quick", False)
     horizon = QUICK_HORIZON if quick else MPCSettings.horizon
     controller, problems = record_problems(horizon, QUICK_DURATION if quick else DURATION)
-    quadsim = {name: _quadsim_solver(mpc) for name, mpc in controller.mpcs.items()}
+    quadsim = {name: QuadsimPeer(mpc) for name, mpc in controller.mpcs.items()}
     ours = _measure(quadsim, controller, problems, None)
     results = {"quadsim": ours}
     for label, peer in PEERS.items():
         try:
-            solvers = {name: peer(mpc).solve for name, mpc in controller.mpcs.items()}
+            peers = {name: peer(mpc) for name, mpc in controller.mpcs.items()}
         except ImportError as exc:
             results[label] = {"error": f"{exc.name} not installed (pip install -e '.[bench]')"}
             continue
-        results[label] = _measure(solvers, controller, problems, ours["u0"])
+        results[label] = _measure(peers, controller, problems, ours["u0"])
     for row in results.values():
         if "u0" in row:
             del row["u0"]
