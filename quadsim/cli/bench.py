@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--write records a real run; drop --quick")
     if args.write:
         bench_report.check_writable(args.write)  # before minutes of measuring, not after
-    machine = bench_report.machine()
+    machine = {**bench_report.machine(), "quick": args.quick}
     results = {}
     for name in selected:
         # One BLAS thread: per-core numbers on a shared machine. (Environment variables would come
@@ -58,6 +58,9 @@ def run(args: argparse.Namespace) -> int:
         common.print_json({**results, "machine": machine, "targets": report["targets"]})
     else:
         _print_targets(report["targets"])
+        if args.quick:
+            print("(--quick: a tiny configuration that checks the benchmarks run and agree; its times "
+                  "and targets are not the record)")
     if args.write:
         bench_report.write_block(args.write, bench_report.markdown(report))
     return 0
