@@ -160,7 +160,16 @@ def _json_limits(limits: Limits) -> dict:
     return {k: clean(v) for k, v in dataclasses.asdict(limits).items()}
 
 
+def settings_from_cli(args: argparse.Namespace) -> MPCSettings:
+    """MPCSettings from --horizon, --q-weight and --r-weight (the report's defaults where absent)."""
+    def given(name: str, default):
+        value = getattr(args, name, None)
+        return default if value is None else value
+
+    return MPCSettings(horizon=given("horizon", MPCSettings.horizon), q=given("q_weight", MPCSettings.q),
+                       r=given("r_weight", MPCSettings.r))
+
+
 def from_cli(quad: Quad, args: argparse.Namespace) -> MergedLinearMPC:
-    """The controller ``quadsim fly --controller linear`` builds (reads --horizon and --ts)."""
-    settings = MPCSettings(horizon=getattr(args, "horizon", None) or MPCSettings.horizon)
-    return MergedLinearMPC(quad, settings=settings, ts=getattr(args, "ts", 0.2))
+    """The controller ``quadsim fly --controller linear`` builds (--horizon, --q-weight, --r-weight, --ts)."""
+    return MergedLinearMPC(quad, settings=settings_from_cli(args), ts=getattr(args, "ts", 0.2))

@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 import scipy.signal
 
-from controllers.linear_mpc import MergedLinearMPC
+from controllers.linear_mpc import MergedLinearMPC, settings_from_cli
 from controllers.subsystem_mpc import MPCSettings
 from quadsim.quad import Quad, Subsystem
 from quadsim.runner import Command
@@ -141,7 +141,6 @@ class OffsetFreeMPC:
 
 
 def from_cli(quad: Quad, args: argparse.Namespace) -> OffsetFreeMPC:
-    """The controller ``quadsim fly --controller offset-free`` builds (reads --poles, --horizon, --ts)."""
-    settings = MPCSettings(horizon=getattr(args, "horizon", None) or MPCSettings.horizon)
+    """The controller ``quadsim fly --controller offset-free`` builds (--poles and the linear MPC's options)."""
     poles = getattr(args, "poles", None) or DEFAULT_POLES
-    return OffsetFreeMPC(quad, poles=tuple(poles), settings=settings, ts=getattr(args, "ts", 0.2))
+    return OffsetFreeMPC(quad, poles=tuple(poles), settings=settings_from_cli(args), ts=getattr(args, "ts", 0.2))

@@ -16,7 +16,7 @@ import threading
 from quadsim.errors import QuadsimError
 
 # Subcommand modules, in the order ``quadsim --help`` lists them.
-COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench", "sweep_horizon")
+COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench", "sweep_horizon", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):

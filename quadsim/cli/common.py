@@ -87,6 +87,10 @@ def add_controller_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ts", type=positive_float, default=0.2,
                         help="control period [s], a multiple of MuJoCo's 5 ms step")
     parser.add_argument("--horizon", type=positive_int, default=None, metavar="N", help="MPC horizon (steps)")
+    parser.add_argument("--q-weight", type=positive_float, default=None, metavar="Q",
+                        help="linear MPC: state weight, Q = q I (default 10)")
+    parser.add_argument("--r-weight", type=positive_float, default=None, metavar="R",
+                        help="linear MPC: input weight R (default 100; the report compares 1, 10, 100)")
     parser.add_argument("--poles", nargs=3, type=finite_float, default=None, metavar=("P1", "P2", "P3"),
                         help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
     parser.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")

@@ -10,6 +10,9 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
 
 from quadsim import outputs
 from quadsim.cli import common
@@ -18,7 +21,8 @@ from quadsim.log import McapSink
 from quadsim.params import load_model
 from quadsim.quad import Quad
 from quadsim.render import render_run
-from quadsim.runner import RunStatus, check_control_period, simulate
+from quadsim.plants import Plant
+from quadsim.runner import Controller, FlightVolume, Run, RunStatus, Sink, check_control_period, simulate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,29 +55,64 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclasses.dataclass
+class Flight:
+    """Everything one ``quadsim fly`` flies, built from its options (also a sweep's flight)."""
+
+    plant: Plant
+    reference: Any
+    x0: np.ndarray
+    controller: Controller
+    ts: float
+    duration: float
+    volume: FlightVolume
+    info: dict
+
+    def fly(self, sinks: Sequence[Sink] = ()) -> Run:
+        """Fly it once (the controller is reset first, so a built controller can fly many)."""
+        return simulate(self.plant, self.controller, self.reference, ts=self.ts, duration=self.duration,
+                        x0=self.x0, info=self.info, sinks=sinks, volume=self.volume)
+
+
+def build_controller(args: argparse.Namespace) -> Controller:
+    """The controller the options ask for, on the nominal model (it knows no disturbance)."""
+    return common.build_controller(args.controller, Quad(args.model), args)
+
+
+def prepare(args: argparse.Namespace, *, controller: Controller | None = None) -> Flight:
+    """The flight the options describe; ``controller`` reuses one built by :func:`build_controller`.
+
+    Raises:
+        QuadsimError, ValueError: bad settings or a start the controller cannot fly from.
+    """
     plant = common.build_plant(args)
     check_control_period(plant, args.ts)  # before the controller's build, which takes a while
     reference, x0 = common.build_reference(args)
-    quad = Quad(args.model)  # the controller's model: nominal, it knows no disturbance
-    controller = common.build_controller(args.controller, quad, args)
+    volume = common.flight_volume(args)
+    controller = controller if controller is not None else build_controller(args)
     check_start = getattr(controller, "check_start", None)
     if check_start is not None:  # a start the controller cannot fly from is a user error (exit 2)
         check_start(x0, reference(0.0))
-    duration = args.duration or (args.tf + 5.0 if args.reference == "mpc" else 10.0)
     info = {
         "controller": {"name": args.controller, **controller.config()},
         "plant": plant.name,
         "disturbance": dataclasses.asdict(common.disturbance(args)),
         "reference": reference.config(),
+        "volume": {"lower": volume.lower, "upper": volume.upper},
     }
-    volume = common.flight_volume(args)
+    return Flight(plant, reference, x0, controller, args.ts, flight_duration(args), volume, info)
+
+
+def flight_duration(args: argparse.Namespace) -> float:
+    """--duration, or the path's Tf + 5 s on the letters path and 10 s otherwise."""
+    return args.duration or (args.tf + 5.0 if args.reference == "mpc" else 10.0)
+
+
+def run(args: argparse.Namespace) -> int:
+    flight = prepare(args)
     settings = None if args.no_video else common.video_settings(args)  # option errors before flying
-    log_path, video = _output_paths(args, plant.name)
-    info["volume"] = {"lower": volume.lower, "upper": volume.upper}
-    sinks = [McapSink(log_path, model_path=args.model), common.ProgressSink(duration)]
-    run_ = simulate(plant, controller, reference, ts=args.ts, duration=duration, x0=x0, info=info,
-                    sinks=sinks, volume=volume)
+    log_path, video = _output_paths(args, flight.plant.name)
+    run_ = flight.fly([McapSink(log_path, model_path=args.model), common.ProgressSink(flight.duration)])
     written = {"log": str(log_path)}
     if run_.status is not RunStatus.COMPLETE:
         print(f"quadsim: the run ended early ({run_.status.value}): {run_.reason or run_.status.message}; "

@@ -1,0 +1,91 @@
+"""``quadsim sweep SPEC`` (many flights into one results table) and ``quadsim sweep-plot RESULTS``.
+
+A spec is a TOML file (examples/sweeps/) and/or ``--param KEY=V1,V2,...`` grid axes; its
+settings are ``quadsim fly`` options. Flights run on all local cores (a Dask LocalCluster of
+processes) or on an existing Dask cluster (``--scheduler``); see :mod:`quadsim.sweeps`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from quadsim import plots
+from quadsim.cli import common
+from quadsim.errors import QuadsimError
+from quadsim.sweeps import execute, results
+from quadsim.sweeps import metrics as M
+from quadsim.sweeps import plot as P
+from quadsim.sweeps import settings as S
+from quadsim.sweeps import spec as SP
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="fly many flights over a grid or random samples of settings",
+                       description="Fly a sweep of flights (settings of quadsim fly) into one results table.")
+    p.add_argument("spec", nargs="?", type=Path, default=None, metavar="SPEC", help="sweep spec (TOML)")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2",
+                   help="a grid axis (repeatable; replaces the spec's axis of that name); "
+                        "multi-value settings space separated, e.g. start='0 0 0 0,1 0 0 0'")
+    p.add_argument("--out", type=Path, default=None, metavar="CSV",
+                   help="results table (default: the spec's out, else renders/sweeps/SPEC.csv)")
+    p.add_argument("--logs", action="store_true", default=None, help="write each flight's MCAP log")
+    p.add_argument("--workers", type=common.positive_int, default=None,
+                   help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on this existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead of the local cores")
+    p.add_argument("--dry-run", action="store_true", help="validate the spec and count the flights, fly none")
+    p.add_argument("--list", action="store_true", help="list the settings and metrics a spec can name")
+    p.set_defaults(func=run)
+
+    q = sub.add_parser("sweep-plot", help="plot a metric of a sweep against a setting",
+                       description="Plot a metric of a results table against one or two settings.")
+    q.add_argument("results", type=Path, metavar="RESULTS", help="results table (CSV) of quadsim sweep")
+    q.add_argument("--x", required=True, metavar="SETTING", help="setting on the x axis")
+    q.add_argument("--y", required=True, metavar="METRIC", help="metric on the y axis (mean per group)")
+    q.add_argument("--hue", default=None, metavar="SETTING", help="one line per value of this setting")
+    q.add_argument("-o", "--output", type=Path, default=None, metavar="PNG",
+                   help="image (default beside RESULTS: STEM-Y-vs-X.png)")
+    q.set_defaults(func=run_plot)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list:
+        common.print_table([(name, "setting", " ".join(a.option_strings)) for name, a in S.actions().items()]
+                           + [(name, "metric", m.doc.splitlines()[0]) for name, m in M.METRICS.items()],
+                           ("name", "kind", "what"))
+        return 0
+    if args.spec is None and not args.param:
+        raise QuadsimError("name a sweep spec (TOML) or give --param KEY=V1,V2,... (see examples/sweeps/)")
+    raw = SP.load(args.spec) if args.spec is not None else {}
+    name = args.spec.stem if args.spec is not None else "sweep"
+    spec = SP.build(raw, name=name, params=args.param, out=args.out, logs=args.logs)
+    planned = execute.plan(spec)
+    if args.dry_run:
+        print(f"{len(planned)} flights, results in {spec.out}")
+        return 0
+    result = execute.run(spec, workers=args.workers, scheduler=args.scheduler)
+    rows = [("flights in the spec", result.total), ("already in the table (skipped)", result.skipped),
+            ("flown now", result.flown), *((f"  {s}", n) for s, n in sorted(result.statuses.items())),
+            ("wall time [s]", result.wall_s), ("flights per second", result.flights_per_s),
+            ("results", str(spec.out))]
+    common.print_table(rows, ("sweep", "value"))
+    table = results.read(spec.out)
+    for p in spec.plots:
+        path = plots.save(P.figure(table, x=p.x, y=p.y, hue=p.hue, title=name),
+                          P.default_path(spec.out, x=p.x, y=p.y, hue=p.hue))
+        print(f"plot: {path}")
+    if result.interrupted:
+        print(f"quadsim: sweep interrupted; {result.flown} flights kept in {spec.out}, re-run to fly the rest",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    table = results.read(args.results)
+    fig = P.figure(table, x=args.x, y=args.y, hue=args.hue, title=args.results.stem)
+    path = plots.save(fig, args.output or P.default_path(args.results, x=args.x, y=args.y, hue=args.hue))
+    print(path)
+    return 0
