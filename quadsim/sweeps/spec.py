@@ -217,6 +217,7 @@ def _draw(rng: np.random.Generator, kind: str, args: list) -> Any:
         value = rng.uniform(lo, hi)
     else:
         value = np.exp(rng.uniform(np.log(lo), np.log(hi)))
+    value = np.asarray(value)
     return value.tolist() if value.ndim else float(value)
 
 

@@ -1,0 +1,248 @@
+"""quadsim sweep: spec validation, expansion, the results table (resume, failures) and Dask execution.
+
+The flights are short steps of the linear MPC (1.6 s, 8 control steps); the Dask tests share
+one LocalCluster started here (given to the sweep as ``--scheduler``), and one sweep runs on the
+sweep's own default LocalCluster, so both paths fly the same table.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shlex
+
+import numpy as np
+import pytest
+
+from quadsim import state as S
+from quadsim.cli import main
+from quadsim.errors import QuadsimError
+from quadsim.runner import Diagnostics, Run, RunStatus
+from quadsim.sweeps import execute, results
+from quadsim.sweeps import metrics as M
+from quadsim.sweeps import settings as ST
+from quadsim.sweeps import spec as SP
+
+STEP = """
+metrics = ["success", "settling_time_s", "position_rmse_m", "final_position_error_m", "solve_ms_median"]
+
+[fixed]
+reference = "step"
+target = [0, 0, 0, 0]
+duration = 1.6
+
+[grid]
+r_weight = [1, 100]
+start = [[0, 0, -0.3, 0], [0.2, 0, 0, 0], [30, 0, 0, 0]]
+
+[[plot]]
+x = "r_weight"
+y = "position_rmse_m"
+hue = "start"
+"""
+
+
+def _spec(tmp_path, text: str, name: str = "step"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _comparable(path) -> list[dict]:
+    rows = results.read(path)
+    volatile = results.volatile_columns(M.METRICS)
+    return [{k: v for k, v in r.items() if k not in volatile} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=":0") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def swept(cluster, tmp_path_factory):
+    """The step sweep flown on the separately started cluster: (spec path, table path)."""
+    tmp = tmp_path_factory.mktemp("sweep")
+    spec = _spec(tmp, STEP)
+    out = tmp / "cluster.csv"
+    assert main(["sweep", str(spec), "--scheduler", cluster.scheduler_address, "--out", str(out)]) == 0
+    return spec, out
+
+
+# -- the spec ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("colour = 1", "unknown top-level key 'colour'; valid: out, logs"),
+    ("[fixed]\nr_wieght = 1", "unknown setting 'r_wieght'; valid settings: controller, plant"),
+    ("[grid]\nhorizon = [10, 0]", "argument --horizon: '0' must be >= 1"),
+    ("[grid]\ncontroller = ['linear', 'pid']", "invalid choice: 'pid'"),
+    ("[fixed]\nstart = [1, 2]", "setting start takes 4 numbers"),
+    ("[random]\nn = 3\npayload = {uniform = [2, 1]}", "low <= high"),
+    ("[random]\nn = 0\npayload = {uniform = [0, 1]}", "random.n must be a whole number >= 1"),
+    ("[random]\nn = 2\npayload = {gauss = [0, 1]}", "valid: uniform, loguniform, choice"),
+    ("metrics = ['success', 'happiness']", "unknown metric(s) 'happiness'; valid: success"),
+    ("[fixed]\nbias = 0\n[grid]\nbias = [0, 1]", "given more than once"),
+    ("[[plot]]\nx = 'payload'\ny = 'fun'", "not a collected metric"),
+    ("out = 'table.parquet'", "must be a .csv file"),
+    ("[fixed\n", "is not valid TOML"),
+])
+def test_a_bad_spec_is_refused_in_one_line_before_any_flight(tmp_path, capsys, text, message):
+    out = tmp_path / "never.csv"
+    argv = ["sweep", str(_spec(tmp_path, text, "bad"))] + ([] if text.startswith("out") else ["--out", str(out)])
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("quadsim: error:") and message in err, err
+    assert not out.exists()
+
+
+def test_param_axes_parse_numbers_words_and_vectors():
+    assert SP.parse_param("r-weight=1,10,100") == ("r_weight", [1, 10, 100])
+    assert SP.parse_param("start=0 0 1 0,1 0 0 0.5") == ("start", [[0, 0, 1, 0], [1, 0, 0, 0.5]])
+    assert SP.parse_param("controller=linear,nmpc") == ("controller", ["linear", "nmpc"])
+    with pytest.raises(QuadsimError, match="KEY=V1,V2"):
+        SP.parse_param("r_weight")
+
+
+def test_grid_times_seeded_random_samples():
+    raw = {"fixed": {"reference": "hover"}, "grid": {"r_weight": [1, 10]},
+           "random": {"n": 5, "seed": 7, "payload": {"uniform": [0, 2]},
+                      "start": {"uniform": [[-1, -1, -1, 0], [1, 1, 1, 0]]},
+                      "q_weight": {"loguniform": [1, 100]}, "controller": {"choice": ["linear", "offset-free"]}}}
+    spec = SP.build(raw)
+    flights = SP.flights(spec)
+    assert len(flights) == 10 and flights == SP.flights(SP.build(raw))  # reproducible
+    first, second = flights[:5], flights[5:]
+    assert [f["r_weight"] for f in flights] == [1] * 5 + [10] * 5
+    # The same samples at every grid point (compared on the same starts and payloads).
+    assert [{k: v for k, v in f.items() if k != "r_weight"} for f in first] == \
+           [{k: v for k, v in f.items() if k != "r_weight"} for f in second]
+    payloads = np.array([f["payload"] for f in first])
+    starts = np.array([f["start"] for f in first])
+    assert np.all((payloads >= 0) & (payloads <= 2)) and len(set(payloads)) == 5
+    assert np.all(np.abs(starts[:, :3]) <= 1) and np.all(starts[:, 3] == 0)
+    assert all(1 <= f["q_weight"] <= 100 for f in first)
+    assert {f["controller"] for f in first} <= {"linear", "offset-free"}
+    # numpy's generator with that seed, drawn in the settings' sorted order, is the definition.
+    rng = np.random.default_rng(7)
+    rng.integers(2)
+    assert first[0]["payload"] == rng.uniform(0.0, 2.0)
+    assert SP.flights(SP.build({**raw, "random": {**raw["random"], "seed": 8}})) != flights
+
+
+def test_a_flight_is_the_fly_command_it_reproduces_with():
+    flight = {"controller": "offset-free", "poles": [0.5, 0.6, 0.7], "bias": -0.1, "r_weight": 10.0,
+              "mass_scale": 1.2, "nmpc_compile": False}
+    argv = shlex.split(ST.command(flight))[2:]
+    assert argv == ["--controller", "offset-free", "--poles", "0.5", "0.6", "0.7", "--bias", "-0.1",
+                    "--r-weight", "10.0", "--mass-scale", "1.2"]
+    args = ST.parse(flight)
+    assert (args.controller, args.poles, args.r_weight, args.mass_scale) == ("offset-free", [0.5, 0.6, 0.7], 10.0, 1.2)
+    row = ST.resolved(args)
+    assert (row["poles_p1"], row["poles_p3"], row["start_x"], row["horizon"]) == (0.5, 0.7, None, None)
+    assert set(row) == set(ST.columns()) and "log" not in row and "camera" not in row
+
+
+# -- metrics ----------------------------------------------------------------------------------
+
+def _run(z: list[float], z_ref: float = 0.0, status=RunStatus.COMPLETE) -> Run:
+    k = len(z) - 1
+    x = np.zeros((k + 1, S.NX))
+    x[:, S.Z] = z
+    ref = np.zeros((k + 1, 4))
+    ref[:, 2] = z_ref
+    return Run(t=0.2 * np.arange(k + 1), x=x, ref=ref, u=np.zeros((k, 4)), u_applied=np.zeros((k, 4)),
+               diagnostics=[Diagnostics()] * k, fine_t=0.2 * np.arange(k + 1), fine_x=x, status=status,
+               final_ref=np.zeros(4))
+
+
+def test_metrics_of_a_hand_made_run():
+    run = _run([1.0, 0.3, -0.06, 0.04, 0.01, 0.0])
+    got = M.compute(run, ["settling_time_s", "z_error_max_m", "position_rmse_m", "success"])
+    # Outside 5 cm last at t = 0.4 s (|-0.06|), so settled from the next instant, t = 0.6 s.
+    assert got["settling_time_s"] == pytest.approx(0.6)
+    assert got["z_error_max_m"] == 1.0
+    assert got["position_rmse_m"] == pytest.approx(np.sqrt((1 + 0.09 + 0.0036 + 0.0016 + 0.0001) / 6))
+    assert got["success"] is True
+    assert M.compute(_run([1.0, 0.5, 0.2]), ["settling_time_s", "success"]) == \
+           {"settling_time_s": None, "success": False}
+    assert M.compute(_run([0.0, 0.0], status=RunStatus.CRASH), ["success"]) == {"success": False}
+
+
+# -- flying sweeps ------------------------------------------------------------------------------
+
+def test_a_tiny_sweep_on_the_local_cores_and_on_a_dask_cluster_gives_the_same_table(swept, tmp_path):
+    spec, on_cluster = swept
+    local = tmp_path / "local.csv"
+    assert main(["sweep", str(spec), "--workers", "2", "--out", str(local)]) == 0  # its own LocalCluster
+    assert _comparable(local) == _comparable(on_cluster)
+    rows = results.read(on_cluster)
+    assert len(rows) == 6 and len({r["id"] for r in rows}) == 6
+    assert sum(r["worker"] != "" for r in rows) == 6 and float(rows[0]["wall_s"]) > 0
+
+
+def test_the_sweep_flies_what_the_settings_say(swept):
+    rows = results.read(swept[1])
+    by = {(r["r_weight"], r["start_x"], r["start_z"]): r for r in rows}
+    # A cheap input (R = 1) tracks the 0.3 m altitude step more tightly than R = 100.
+    assert float(by["1.0", "0.0", "-0.3"]["position_rmse_m"]) < float(by["100.0", "0.0", "-0.3"]["position_rmse_m"])
+    # 30 m from the target is outside the MPC's feasible set: a refused row, not a lost sweep.
+    for r_weight in ("1.0", "100.0"):
+        far = by[r_weight, "30.0", "0.0"]
+        assert far["status"] == "refused" and "feasible set" in far["reason"] and far["success"] == ""
+    assert all(r["status"] == "complete" for r in rows if r["start_x"] != "30.0")
+
+
+def test_a_row_reproduces_with_its_fly_command(swept, tmp_path, capsys):
+    row = next(r for r in results.read(swept[1]) if r["r_weight"] == "1.0" and r["start_z"] == "-0.3")
+    argv = shlex.split(row["command"])[1:] + ["--no-video", "--json", "--log", str(tmp_path / "again.mcap")]
+    capsys.readouterr()
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert results.cell(summary["final_position_error_m"]) == row["final_position_error_m"]
+
+
+def test_resume_skips_finished_rows_and_flies_interrupted_and_missing_ones(swept, cluster, tmp_path):
+    spec_path, on_cluster = swept
+    out = tmp_path / "resume.csv"
+    lines = on_cluster.read_text().splitlines(keepends=True)
+    header, body = lines[0], lines[1:]
+    rows = list(csv.reader(body))
+    status = header.split(",").index("status")
+    rows[1][status] = "interrupted"
+    with out.open("w", newline="") as f:
+        f.write(header)
+        csv.writer(f).writerows(rows[:2] + rows[3:])  # row 2 lost, row 1 interrupted
+        f.write(body[3][:20])  # and a line a killed writer left half-written
+    spec = SP.build(SP.load(spec_path), out=out)
+    result = execute.run(spec, scheduler=cluster.scheduler_address)
+    assert (result.total, result.skipped, result.flown) == (6, 4, 2)
+    assert _comparable(out) == _comparable(on_cluster)
+    again = execute.run(spec, scheduler=cluster.scheduler_address)
+    assert (again.skipped, again.flown) == (6, 0)
+
+
+def test_a_flight_that_crashes_is_a_row_with_its_status(cluster, tmp_path, capsys):
+    out = tmp_path / "crash.csv"
+    # A -0.5 bias leaves at most 0.5 of the 0.70 hover thrust: the quad falls the 3 m to the floor.
+    argv = ["sweep", "--param", "bias=-0.5,0", "--param", "reference=hover", "--param", "duration=2.4",
+            "--scheduler", cluster.scheduler_address, "--out", str(out), "--logs"]
+    assert main(argv) == 0
+    rows = {r["bias"]: r for r in results.read(out)}
+    fell = rows["-0.5"]
+    assert fell["status"] not in ("complete", "refused", "error") and fell["success"] == "false", fell
+    assert float(fell["duration_s"]) < 2.4 and rows["0.0"]["status"] == "complete"
+    logs = sorted(p.name for p in (tmp_path / "crash-logs").iterdir())
+    assert logs == sorted(f"{r['id']}.mcap" for r in rows.values())
+
+
+def test_sweep_plot_writes_a_png(swept, tmp_path, capsys):
+    _, table = swept
+    assert (table.parent / "cluster-position_rmse_m-vs-r_weight-by-start.png").stat().st_size > 0  # the spec's plot
+    png = tmp_path / "rate.png"
+    assert main(["sweep-plot", str(table), "--x", "start", "--y", "success", "-o", str(png)]) == 0
+    assert png.stat().st_size > 0
+    assert main(["sweep-plot", str(table), "--x", "r_weight", "--y", "happiness"]) == 2
+    assert "no metric 'happiness'" in capsys.readouterr().err
