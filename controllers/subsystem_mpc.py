@@ -191,7 +191,6 @@ class SubsystemMPC:
         self._steady_state_map()
         self._condense(n, N)
         self._key: tuple[float, float] | None = None  # the (r, d) whose target bounds are cached
-        self._qp = self._build_qp()
         self.reset()
 
     # ---- construction -------------------------------------------------------------------------
@@ -335,8 +334,14 @@ class SubsystemMPC:
     # ---- per step -----------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Forget the previous plan (the fallback)."""
+        """Forget the previous plan (the fallback) and the QP's warm start.
+
+        The QP is set up again (~0.3 ms; the condensed matrices are kept), so a reset controller
+        flies bit for bit like a new one: a sweep reuses one controller for many flights, and a
+        warm start from the last flight's final solve would change the next flight's last digits.
+        """
         self._plan: np.ndarray | None = None  # absolute inputs still ahead in the last good plan
+        self._qp = self._build_qp()
 
     def target(self, r: float = 0.0, d: float = 0.0) -> tuple[np.ndarray, float]:
         """Steady state (x_s (n,), u_s) holding output r under input disturbance d."""

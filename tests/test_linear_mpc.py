@@ -284,6 +284,22 @@ def test_merged_step_reports_a_consistent_plan(quad):
     np.testing.assert_allclose(command.u, ctrl.u_trim + t.T @ diag.v)
 
 
+@pytest.mark.parametrize("name", ["x", "z"])
+def test_a_reset_mpc_solves_bit_for_bit_like_a_new_one(mpcs, name):
+    """A sweep flies many flights on one controller: the last flight's warm start must leave no trace."""
+    mpc, n = mpcs[name], mpcs[name].sub.nx
+    mpc.reset()
+    far = np.zeros(n)
+    far[-1] = 3.0  # 3 m (or 3 m of altitude) from the target: the bounds bind, the QP iterates
+    first = mpc.solve(far, 0.0)
+    for k in range(20):  # other plans, another target and disturbance
+        mpc.solve(np.r_[0.1, np.zeros(n - 2), -2.0 + 0.1 * k], 1.0, 0.05)
+    mpc.reset()
+    again = mpc.solve(far, 0.0)
+    assert first.iterations > 5 and first.status == "solved"
+    assert np.array_equal(again.x_pred, first.x_pred) and again.u == first.u
+
+
 def test_merged_controller_on_the_linearized_full_model_equals_the_subsystems(quad, mpcs):
     """The decomposition is exact on the 12-state linear model: the merged loop reproduces each subsystem loop."""
     from quadsim.quad import c2d
