@@ -141,6 +141,7 @@ class OffsetFreeMPC:
 
 
 def from_cli(quad: Quad, args: argparse.Namespace) -> OffsetFreeMPC:
-    """The controller ``quadsim fly --controller offset-free`` builds (--poles and the linear MPC's options)."""
+    """The controller ``quadsim fly --controller offset-free`` builds (--poles, the linear MPC's options)."""
     poles = getattr(args, "poles", None) or DEFAULT_POLES
-    return OffsetFreeMPC(quad, poles=tuple(poles), settings=settings_from_cli(args), ts=getattr(args, "ts", 0.2))
+    return OffsetFreeMPC(quad, poles=tuple(poles), settings=settings_from_cli(args),
+                         ts=getattr(args, "ts", 0.2))

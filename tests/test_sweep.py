@@ -18,10 +18,10 @@ from quadsim import state as S
 from quadsim.cli import main
 from quadsim.errors import QuadsimError
 from quadsim.runner import Diagnostics, Run, RunStatus
-from quadsim.sweeps import execute, results
-from quadsim.sweeps import metrics as M
-from quadsim.sweeps import settings as ST
-from quadsim.sweeps import spec as SP
+from quadsim.cli.sweeps import execute, results
+from quadsim.cli.sweeps import metrics as M
+from quadsim.cli.sweeps import settings as ST
+from quadsim.cli.sweeps import spec as SP
 
 STEP = """
 metrics = ["success", "settling_time_s", "position_rmse_m", "final_position_error_m", "solve_ms_median"]

@@ -76,7 +76,7 @@ def add_plant_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payload", type=finite_float, default=0.0, metavar="KG",
                         help="extra mass carried at the centre of mass [kg]")
     parser.add_argument("--mass-scale", type=positive_float, default=1.0, metavar="FACTOR",
-                        help="plant perturbation: the body's mass times FACTOR (the controller keeps the nominal)")
+                        help="plant perturbation: the body's mass times FACTOR (the controller keeps nominal)")
     parser.add_argument("--inertia-scale", type=positive_float, default=1.0, metavar="FACTOR",
                         help="plant perturbation: the body's moments of inertia times FACTOR")
 

@@ -2,7 +2,7 @@
 
 A spec is a TOML file (examples/sweeps/) and/or ``--param KEY=V1,V2,...`` grid axes; its
 settings are ``quadsim fly`` options. Flights run on all local cores (a Dask LocalCluster of
-processes) or on an existing Dask cluster (``--scheduler``); see :mod:`quadsim.sweeps`.
+processes) or on an existing Dask cluster (``--scheduler``); see :mod:`quadsim.cli.sweeps`.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from pathlib import Path
 from quadsim import plots
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
-from quadsim.sweeps import execute, results
-from quadsim.sweeps import metrics as M
-from quadsim.sweeps import plot as P
-from quadsim.sweeps import settings as S
-from quadsim.sweeps import spec as SP
+from quadsim.cli.sweeps import execute, results
+from quadsim.cli.sweeps import metrics as M
+from quadsim.cli.sweeps import plot as P
+from quadsim.cli.sweeps import settings as S
+from quadsim.cli.sweeps import spec as SP
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=common.positive_int, default=None,
                    help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run on this existing Dask cluster (e.g. tcp://10.0.0.5:8786) instead of the local cores")
+                   help="run on this existing Dask cluster (e.g. tcp://10.0.0.5:8786), not the local cores")
     p.add_argument("--dry-run", action="store_true", help="validate the spec and count the flights, fly none")
     p.add_argument("--list", action="store_true", help="list the settings and metrics a spec can name")
     p.set_defaults(func=run)
@@ -84,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    """``quadsim sweep-plot``: draw the plot, print its path."""
     table = results.read(args.results)
     fig = P.figure(table, x=args.x, y=args.y, hue=args.hue, title=args.results.stem)
     path = plots.save(fig, args.output or P.default_path(args.results, x=args.x, y=args.y, hue=args.hue))

@@ -19,8 +19,8 @@ from typing import Any, Iterable
 
 from quadsim.errors import QuadsimError
 from quadsim.runner import RunStatus
-from quadsim.sweeps import metrics as M
-from quadsim.sweeps import settings as S
+from quadsim.cli.sweeps import metrics as M
+from quadsim.cli.sweeps import settings as S
 
 HEAD = ("id", "status", "reason")
 TAIL = ("wall_s", "setup_s", "worker", "command")

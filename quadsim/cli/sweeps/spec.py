@@ -5,7 +5,7 @@ A spec names fixed settings, a ``[grid]`` (cartesian product of value lists) and
 ``loguniform = [lo, hi]`` or ``choice = [...]``; for a multi-value setting such as ``start``,
 lo and hi may be lists, drawn component by component). The flights are every grid point
 combined with every random sample (the same samples at every grid point, so grid points are
-compared on the same starts). Settings are ``quadsim fly`` options (:mod:`quadsim.sweeps.settings`);
+compared on the same starts). Settings are ``quadsim fly`` options (see ``settings``);
 the whole spec, every flight included, is validated before anything flies.
 """
 
@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from quadsim.errors import QuadsimError
-from quadsim.sweeps import metrics as M
-from quadsim.sweeps import settings as S
+from quadsim.cli.sweeps import metrics as M
+from quadsim.cli.sweeps import settings as S
 
 TOP_LEVEL = ("out", "logs", "metrics", "fixed", "grid", "random", "plot")
 DISTRIBUTIONS = ("uniform", "loguniform", "choice")
@@ -45,7 +45,7 @@ class SweepSpec:
     Attributes:
         out: results table (CSV); logs go to the folder beside it named like it with ``-logs``.
         logs: write each flight's MCAP log.
-        metrics: metric names collected per flight (see :mod:`quadsim.sweeps.metrics`).
+        metrics: metric names collected per flight (see :mod:`quadsim.cli.sweeps.metrics`).
         fixed: settings every flight shares.
         grid: setting -> list of values (cartesian product).
         random: setting -> distribution ({"uniform": [lo, hi]} ...), with ``n`` and ``seed``.
@@ -189,7 +189,8 @@ def _plot(raw: Any, metrics: list[str]) -> Plot:
     if "x" not in raw or "y" not in raw:
         raise QuadsimError("each [[plot]] needs x (a setting) and y (a metric)")
     if raw["y"] not in metrics:
-        raise QuadsimError(f"[[plot]] y = {raw['y']!r} is not a collected metric; choose one of {', '.join(metrics)}")
+        raise QuadsimError(f"[[plot]] y = {raw['y']!r} is not a collected metric; "
+                           f"choose one of {', '.join(metrics)}")
     for key in ("x", "hue"):
         if raw.get(key) is not None:
             S.normalize(raw[key])

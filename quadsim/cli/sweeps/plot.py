@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadsim.errors import QuadsimError
-from quadsim.sweeps import settings as S
+from quadsim.cli.sweeps import settings as S
 
 MAX_POINTS = 12
 BINS = 10
@@ -52,13 +52,15 @@ def _positions(labels: list[str]) -> tuple[dict[str, float], list[str] | None]:
         if len(distinct) <= MAX_POINTS:
             return values, None
         edges = np.linspace(distinct[0], distinct[-1], BINS + 1)
-        index = {lab: min(int(np.searchsorted(edges, v, side="right")) - 1, BINS - 1) for lab, v in values.items()}
+        index = {lab: min(int(np.searchsorted(edges, v, side="right")) - 1, BINS - 1)
+                 for lab, v in values.items()}
         return {lab: float((edges[i] + edges[i + 1]) / 2) for lab, i in index.items()}, None
     categories = sorted(set(labels))
     return {lab: float(categories.index(lab)) for lab in labels}, categories
 
 
-def figure(rows: list[dict[str, str]], *, x: str, y: str, hue: str | None = None, title: str | None = None) -> Figure:
+def figure(rows: list[dict[str, str]], *, x: str, y: str, hue: str | None = None,
+           title: str | None = None) -> Figure:
     """Metric ``y`` (mean and min-max per group) against setting ``x``, one line per ``hue`` value."""
     x, hue = S.normalize(x), S.normalize(hue) if hue else None
     _check(rows, x, y, hue)
@@ -77,8 +79,10 @@ def figure(rows: list[dict[str, str]], *, x: str, y: str, hue: str | None = None
         xs = sorted(series[name])
         groups = [series[name][p] for p in xs]
         mean = [np.mean(g) for g in groups]
-        line, = ax.plot(xs, mean, marker="o", label=f"{hue} = {name}" if hue else f"mean ({sum(map(len, groups))} rows)")
-        ax.fill_between(xs, [min(g) for g in groups], [max(g) for g in groups], color=line.get_color(), alpha=0.15)
+        label = f"{hue} = {name}" if hue else f"mean ({sum(map(len, groups))} rows)"
+        line, = ax.plot(xs, mean, marker="o", label=label)
+        ax.fill_between(xs, [min(g) for g in groups], [max(g) for g in groups], color=line.get_color(),
+                        alpha=0.15)
     if categories is not None:
         ax.set_xticks(range(len(categories)), categories)
     ax.set_xlabel(x)

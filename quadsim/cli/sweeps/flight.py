@@ -22,8 +22,8 @@ from quadsim.cli import common, fly
 from quadsim.errors import QuadsimError
 from quadsim.log import McapSink
 from quadsim.runner import Controller
-from quadsim.sweeps import metrics as M
-from quadsim.sweeps import settings as S
+from quadsim.cli.sweeps import metrics as M
+from quadsim.cli.sweeps import settings as S
 
 # This worker's built controllers, by the settings they were built from.
 _CONTROLLERS: dict[str, Controller] = {}

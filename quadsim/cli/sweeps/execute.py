@@ -18,10 +18,10 @@ from typing import Iterator
 
 from quadsim.errors import QuadsimError
 from quadsim.runner import RunStatus
-from quadsim.sweeps import results as R
-from quadsim.sweeps import settings as S
-from quadsim.sweeps.flight import fly_one
-from quadsim.sweeps.spec import SweepSpec, flights
+from quadsim.cli.sweeps import results as R
+from quadsim.cli.sweeps import settings as S
+from quadsim.cli.sweeps.flight import fly_one
+from quadsim.cli.sweeps.spec import SweepSpec, flights
 
 CONNECT_TIMEOUT_S = 10
 
@@ -65,8 +65,8 @@ def client(*, workers: int | None = None, scheduler: str | None = None) -> Itera
         try:
             c = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
-            raise QuadsimError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); "
-                               "start one (dask scheduler) or leave --scheduler out to use the local cores") from None
+            raise QuadsimError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start one "
+                               "(dask scheduler) or leave --scheduler out to use the local cores") from None
         with c:
             yield c
         return
@@ -91,10 +91,8 @@ def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = 
     try:
         if todo:
             with client(workers=workers, scheduler=scheduler) as c:
-                futures = {
-                    c.submit(fly_one, planned[rid]["flight"], spec.metrics, _log_path(spec, rid), pure=False): rid
-                    for rid in todo
-                }
+                futures = {c.submit(fly_one, planned[rid]["flight"], spec.metrics, _log_path(spec, rid),
+                                    pure=False): rid for rid in todo}
                 bar = tqdm(total=len(futures), desc="sweep", unit="flight", disable=None, file=sys.stderr)
                 try:
                     for future in as_completed(futures):
@@ -107,9 +105,9 @@ def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = 
                 except KeyboardInterrupt:
                     interrupted = True
                     c.cancel(list(futures))
+                    reason = "the sweep was stopped before this flight finished; re-run to fly it"
                     for rid in futures.values():
-                        table.append({**planned[rid]["row"], "status": RunStatus.INTERRUPTED.value,
-                                      "reason": "the sweep was stopped before this flight finished; re-run to fly it"})
+                        table.append({**planned[rid]["row"], "status": RunStatus.INTERRUPTED.value, "reason": reason})
                     statuses[RunStatus.INTERRUPTED.value] += len(futures)
                 finally:
                     bar.close()
