@@ -11,7 +11,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import signal
 import sys
+import threading
 import time
 from collections import Counter
 from typing import Iterator
@@ -71,9 +73,24 @@ def client(*, workers: int | None = None, scheduler: str | None = None) -> Itera
             yield c
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
+    with _workers_ignore_ctrl_c():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+    with cluster, Client(cluster) as c:
         yield c
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start worker processes with SIGINT ignored (inherited): Ctrl-C at the terminal reaches the
+    whole process group, and it is the sweep's to handle (rows kept, cluster closed), not theirs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None) -> SweepResult:
