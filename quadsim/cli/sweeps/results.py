@@ -115,6 +115,8 @@ class ResultsTable:
     def compact(self, order: list[str]) -> None:
         """Rewrite the table with one row per id, the ids in ``order`` first (others after)."""
         self.close()
+        if not self.path.exists():  # nothing flown (e.g. the cluster was unreachable): no file
+            return
         rows = self.rows()
         ids = [i for i in order if i in rows] + [i for i in rows if i not in set(order)]
         tmp = self.path.with_name(self.path.name + ".tmp")
