@@ -337,8 +337,8 @@ class SubsystemMPC:
         """Forget the previous plan (the fallback) and the QP's warm start.
 
         The QP is set up again (~0.3 ms; the condensed matrices are kept), so a reset controller
-        flies bit for bit like a new one: a sweep reuses one controller for many flights, and a
-        warm start from the last flight's final solve would change the next flight's last digits.
+        flies like a new one: a sweep reuses one controller for many flights, and a warm start
+        from the last flight's final solve changed the next flight's plans by ~1e-8.
         """
         self._plan: np.ndarray | None = None  # absolute inputs still ahead in the last good plan
         self._qp = self._build_qp()

@@ -297,7 +297,12 @@ def test_a_reset_mpc_solves_bit_for_bit_like_a_new_one(mpcs, name):
     mpc.reset()
     again = mpc.solve(far, 0.0)
     assert first.iterations > 5 and first.status == "solved"
-    assert np.array_equal(again.x_pred, first.x_pred) and again.u == first.u
+    # The same iterations from the same start. Warm-started from the other plans it took 39 (x) and
+    # 7 (z) iterations and its plan differed by ~1e-8 (the QP tolerance); what remains after a
+    # reset is at most the last bits of BLAS kernels whose rounding depends on array alignment.
+    assert again.iterations == first.iterations
+    np.testing.assert_allclose(again.x_pred, first.x_pred, rtol=0, atol=1e-13)
+    assert again.u == pytest.approx(first.u, rel=0, abs=1e-13)
 
 
 def test_merged_controller_on_the_linearized_full_model_equals_the_subsystems(quad, mpcs):

@@ -168,7 +168,7 @@ def test_metrics_of_a_hand_made_run():
     assert got["success"] is True
     assert M.compute(_run([1.0, 0.5, 0.2]), ["settling_time_s", "success"]) == \
            {"settling_time_s": None, "success": False}
-    assert M.compute(_run([0.0, 0.0], status=RunStatus.CRASH), ["success"]) == {"success": False}
+    assert M.compute(_run([0.0, 0.0], status=RunStatus.COLLISION), ["success"]) == {"success": False}
 
 
 # -- flying sweeps ------------------------------------------------------------------------------
