@@ -49,9 +49,22 @@ def _spec(tmp_path, text: str, name: str = "step"):
 
 
 def _comparable(path) -> list[dict]:
+    """The table without its timing columns, numbers to 12 significant digits.
+
+    The flights are deterministic, but the last bits of a float can depend on which SIMD kernel
+    BLAS picks for an array's memory alignment, which differs between processes; 12 digits are
+    far more than any metric means and far above that noise.
+    """
     rows = results.read(path)
     volatile = results.volatile_columns(M.METRICS)
-    return [{k: v for k, v in r.items() if k not in volatile} for r in rows]
+    return [{k: _digits(v) for k, v in r.items() if k not in volatile} for r in rows]
+
+
+def _digits(text: str) -> str:
+    try:
+        return f"{float(text):.12g}"
+    except ValueError:
+        return text
 
 
 @pytest.fixture(scope="module")

@@ -30,6 +30,31 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
 }
 
 
+# The controller-specific options (argparse dests) and their defaults; each controller reads its
+# own, and giving one to a controller that ignores it is refused rather than silently dropped.
+CONTROLLER_OPTION_DEFAULTS: dict[str, Any] = {
+    "q_weight": None, "r_weight": None, "poles": None,
+    "solver": "fast", "nmpc_kinematics": "course", "tilt_limit": None, "nmpc_compile": False,
+}
+CONTROLLER_OPTIONS: dict[str, tuple[str, ...]] = {
+    "linear": ("q_weight", "r_weight"),
+    "offset-free": ("q_weight", "r_weight", "poles"),
+    "nmpc": ("solver", "nmpc_kinematics", "tilt_limit", "nmpc_compile"),
+}
+
+
+def check_controller_options(args: argparse.Namespace) -> None:
+    """Refuse options of another controller (e.g. --poles with the linear MPC) with one line."""
+    foreign = [dest for dest, default in CONTROLLER_OPTION_DEFAULTS.items()
+               if dest not in CONTROLLER_OPTIONS.get(args.controller, ()) and getattr(args, dest, default) != default]
+    if foreign:
+        options = ", ".join("--" + d.replace("_", "-") for d in foreign)
+        users = sorted({c for d in foreign for c, opts in CONTROLLER_OPTIONS.items() if d in opts})
+        verb = "apply" if len(foreign) > 1 else "applies"
+        raise QuadsimError(f"{options} {verb} only to --controller {' or '.join(users)}, not {args.controller}; "
+                           "drop it or choose that controller")
+
+
 def finite_float(text: str) -> float:
     """argparse type: a finite number."""
     try:
@@ -93,8 +118,10 @@ def add_controller_options(parser: argparse.ArgumentParser) -> None:
                         help="linear MPC: input weight R (default 100; the report compares 1, 10, 100)")
     parser.add_argument("--poles", nargs=3, type=finite_float, default=None, metavar=("P1", "P2", "P3"),
                         help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
-    parser.add_argument("--solver", choices=("fast", "ipopt"), default="fast", help="NMPC solver path")
-    parser.add_argument("--nmpc-kinematics", choices=("course", "rigid"), default="course",
+    parser.add_argument("--solver", choices=("fast", "ipopt"), default=CONTROLLER_OPTION_DEFAULTS["solver"],
+                        help="NMPC solver path")
+    parser.add_argument("--nmpc-kinematics", choices=("course", "rigid"),
+                        default=CONTROLLER_OPTION_DEFAULTS["nmpc_kinematics"],
                         help="attitude kinematics of the NMPC's prediction model")
     parser.add_argument("--tilt-limit", type=positive_float, default=None, metavar="RAD",
                         help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")

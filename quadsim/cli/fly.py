@@ -85,6 +85,7 @@ def prepare(args: argparse.Namespace, *, controller: Controller | None = None) -
     Raises:
         QuadsimError, ValueError: bad settings or a start the controller cannot fly from.
     """
+    common.check_controller_options(args)
     plant = common.build_plant(args)
     check_control_period(plant, args.ts)  # before the controller's build, which takes a while
     reference, x0 = common.build_reference(args)
