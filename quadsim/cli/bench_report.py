@@ -92,7 +92,12 @@ TARGETS: tuple[tuple[str, str, Callable[[dict], float | None], str, float], ...]
      "<=", 1.01),
     ("nmpc", "quadsim RMSE / ipopt baseline RMSE", _ratio("nmpc", "quadsim", "quadsim-ipopt", "rmse_m"),
      "<=", 1.05),
+    ("nmpc", "quadsim p99 step [ms]", _value("nmpc", "quadsim", "p99_ms"), "<=", 10.0),
     ("nmpc", "quadsim max step [ms] (real time: < Ts)", _value("nmpc", "quadsim", "max_ms"), "<=", 200.0),
+    ("nmpc", "quadsim final position error [m]", _value("nmpc", "quadsim", "final_error_m"),
+     "<=", 0.05),
+    ("end_to_end", "NMPC RMSE / linear MPC RMSE (flies the path better)",
+     _ratio("end_to_end", "nmpc", "linear", "rmse_m"), "<=", 1.0),
     ("end_to_end", "linear MPC, 40 s path on MuJoCo [s]", _value("end_to_end", "linear", "wall_s"),
      "<=", 1.0),
 )
