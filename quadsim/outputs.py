@@ -24,13 +24,17 @@ class OutputError(QuadsimError):
 
 
 def check_writable(folder: Path, *, option: str) -> None:
-    """Create ``folder`` if needed and prove a file can be written in it (OutputError if not)."""
-    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    if existing is not None and not existing.is_dir():
+    """Prove a file can be written in ``folder`` (OutputError if not), creating nothing.
+
+    A folder that does not exist yet is judged by its nearest existing parent, where it would be
+    created; the output's writer creates it when it really writes.
+    """
+    folder = Path(folder)
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), Path("."))
+    if not existing.is_dir():
         raise OutputError(f"cannot write into {folder}: {existing} is a file, not a folder; choose another {option}")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".quadsim-probe-"):
+        with tempfile.NamedTemporaryFile(dir=existing, prefix=".quadsim-probe-"):
             pass
     except OSError as exc:
         reason = exc.strerror or str(exc)

@@ -102,7 +102,7 @@ def test_fly_refuses_bad_input_with_one_line_and_writes_nothing(case, tmp_path, 
     err = _refused(["fly", *extra, "--log", str(log)], capsys)
     for word in words:
         assert word in err, err
-    assert not log.exists() and not log.with_suffix(".mp4").exists()
+    assert not log.exists() and not log.with_suffix(".mp4").exists() and not log.parent.exists()
 
 
 def test_other_commands_refuse_unwritable_output_folders_before_working(tmp_path, capsys):

@@ -29,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join(figures))
         return 0
     selected = common.select(figures, args.names, "figure(s)", "figures")
-    outputs.check_writable(args.out, option="--out")  # figures are regenerated in place
+    outputs.check_writable(args.out, option="--out")
+    args.out.mkdir(parents=True, exist_ok=True)  # figures are regenerated in place
     for name in selected:
         for path in figures[name](args.out):
             print(f"{name}: wrote {path}")
