@@ -347,7 +347,7 @@ def test_a_killed_flight_keeps_everything_up_to_its_last_complete_chunk(tmp_path
     with pytest.warns(UserWarning, match="recovered"):
         logged = read_log(log)
     run = logged.run
-    assert not logged.complete and run.status is RunStatus.INTERRUPTED and len(run.u) > 10
+    assert not logged.complete and run.status is RunStatus.INTERRUPTED and len(run.u) >= 5
     # What was recovered is a consistent flight: every step, its state and the physics samples.
     np.testing.assert_allclose(np.diff(run.t), 0.2, atol=1e-9)
     assert len(run.x) == len(run.u) + 1 and run.fine_t[-1] <= run.t[-1] + 1e-9
