@@ -41,34 +41,47 @@ def check_writable(folder: Path, *, option: str) -> None:
         raise OutputError(f"cannot write into {folder}: {reason}; choose another {option}") from exc
 
 
-def claim(paths: Sequence[Path], *, explicit: bool, force: bool, option: str) -> list[Path]:
+def claim(paths: Sequence[Path], *, explicit: bool | Sequence[bool], force: bool, option: str) -> list[Path]:
     """The paths to write a set of related outputs to (a log and its video), checked up front.
 
     Args:
         paths: the wanted paths; numbered alternatives keep their suffixes.
-        explicit: the user named them (an existing one is then an error unless ``force``).
-        force: overwrite existing files.
-        option: the option that names them, for the error message (e.g. ``"--log"``).
+        explicit: whether the user named each path (one bool for all, or one per path). A named
+            path that exists is an error unless ``force``; default paths that are taken are all
+            numbered together (NAME-2.mcap with NAME-2.mp4).
+        force: overwrite existing files: the named ones, or the defaults when none is named (a
+            default beside a named path is still numbered: the user never chose to lose it).
+        option: the option(s) that name them, for the error message (e.g. ``"--log"``).
 
     Raises:
-        OutputError: a named path exists (and not ``force``), or a folder is not writable.
+        OutputError: a named path exists (and not ``force``), two outputs share a path, a path is
+            a folder, or a folder is not writable.
     """
     paths = [Path(p) for p in paths]
+    named = [explicit] * len(paths) if isinstance(explicit, bool) else list(explicit)
+    if len({p.resolve() for p in paths}) < len(paths):
+        raise OutputError(f"two outputs would be written to the same file ({', '.join(map(str, paths))}); "
+                          f"give them different names with {option}")
     for folder in dict.fromkeys(p.parent for p in paths):
         check_writable(folder, option=option)
-    for p in paths:
+    for p, by_user in zip(paths, named):
         if p.is_dir():
             raise OutputError(f"{p} is a folder; give {option} a file name")
-    taken = [p for p in paths if p.exists()]
-    if not taken or force:
+        if by_user and p.exists() and not force:
+            raise OutputError(f"{p} already exists; pass --force to overwrite it or choose another {option}")
+    if (force and not any(named)) or not any(p.exists() for p, by_user in zip(paths, named) if not by_user):
         return paths
-    if explicit:
-        raise OutputError(f"{taken[0]} already exists; pass --force to overwrite it or choose another {option}")
     for n in itertools.count(2):
-        numbered = [p.with_name(f"{p.stem}-{n}{p.suffix}") for p in paths]
-        if not any(p.exists() for p in numbered):
+        numbered = [p if by_user else p.with_name(f"{p.stem}-{n}{p.suffix}") for p, by_user in zip(paths, named)]
+        if not any(p.exists() for p, by_user in zip(numbered, named) if not by_user):
             return numbered
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+def check_suffix(path: Path, suffixes: Sequence[str], *, option: str) -> None:
+    """OutputError unless ``path`` ends in one of ``suffixes`` (the writer picks its format by it)."""
+    if Path(path).suffix.lower() not in suffixes:
+        raise OutputError(f"{option} {path}: the file name must end in {' or '.join(suffixes)}")
 
 
 @contextlib.contextmanager
@@ -84,6 +97,16 @@ def replaced_atomically(path: Path) -> Iterator[Path]:
     partial = Path(name)
     try:
         yield partial
+        # mkstemp's file is private (0600); give the result the mode a plain open() would, or
+        # keep the mode of the file it replaces.
+        mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
+        os.chmod(partial, mode)
         os.replace(partial, path)
     finally:
         partial.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

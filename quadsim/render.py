@@ -34,6 +34,9 @@ CAMERAS = ("chase", "overview")
 # each segment is one geom (~20 us of llvmpipe time), and the path is mostly straight.
 TRAIL_TOLERANCE = 0.005
 
+# Containers the H.264 video can be written in (ffmpeg picks the container by the file's suffix).
+VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov")
+
 
 @dataclasses.dataclass(frozen=True)
 class VideoSettings:

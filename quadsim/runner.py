@@ -287,6 +287,7 @@ def simulate(
     sinks: Sequence[Sink] = (),
     info: dict | None = None,
     volume: FlightVolume | None = None,
+    stop_on_interrupt: bool = False,
 ) -> Run:
     """Fly ``controller`` on ``plant`` following ``reference`` for ``duration`` seconds.
 
@@ -294,17 +295,23 @@ def simulate(
     end the run early with the matching :class:`RunStatus`: ground contact (COLLISION), leaving
     ``volume`` (OUT_OF_BOUNDS, checked at every physics sample; None: no bound), a non-finite
     state or command (NAN_VALUE), an unmeetable target (INFEASIBLE), a controller exception
-    (CONTROLLER_ERROR), Ctrl-C or SIGTERM (INTERRUPTED, honoured between control steps when
-    called from the main thread). Whatever was flown is returned and handed to the sinks, whose
-    ``end`` always runs.
+    (CONTROLLER_ERROR). Whatever was flown is returned and handed to the sinks, whose ``end``
+    always runs.
+
+    Ctrl-C and SIGTERM are honoured between control steps (when called from the main thread),
+    so the sinks see whole steps and a log is finished with status INTERRUPTED. Then, with
+    ``stop_on_interrupt`` the run is returned (``quadsim fly``: one run, its summary printed);
+    without it KeyboardInterrupt is raised again, so that a caller flying many runs stops
+    instead of going on with the next one.
 
     Raises:
-        ValueError: when ts is not a whole multiple of the plant's physics step, duration/ts
-            are not positive, or the start lies outside ``volume``.
+        ValueError: when ts is not a whole multiple of the plant's physics step, duration is
+            shorter than ts, or the start lies outside ``volume``.
+        KeyboardInterrupt: after an interrupted run, unless ``stop_on_interrupt``.
     """
-    if not duration > 0:
-        raise ValueError(f"duration must be > 0 s, got {duration}")
     check_control_period(plant, ts)
+    if not duration >= ts:
+        raise ValueError(f"duration must be at least one control period (Ts = {ts:g} s), got {duration:g} s")
     steps = int(round(duration / ts))
     x = np.zeros(S.NX) if x0 is None else np.asarray(x0, dtype=float)
     if volume is not None and not volume.contains(x[S.POS]):
@@ -395,6 +402,8 @@ def simulate(
     )
     for sink in sinks:
         sink.end(run)
+    if status is RunStatus.INTERRUPTED and not stop_on_interrupt:
+        raise KeyboardInterrupt(reason)
     return run
 
 

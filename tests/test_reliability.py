@@ -149,6 +149,46 @@ def test_existing_outputs_are_never_overwritten_silently(tmp_path, capsys, monke
     capsys.readouterr()
 
 
+def test_only_named_outputs_count_as_named(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    taken = tmp_path / "renders" / "linear-hover-mujoco.mcap"
+    taken.parent.mkdir()
+    taken.write_bytes(b"an earlier flight")
+    # Naming only the video: the default log is numbered, not refused, and never overwritten.
+    log, video = outputs.claim([taken, tmp_path / "mine.mp4"], explicit=[False, True], force=True, option="--video")
+    assert log.name == "linear-hover-mujoco-2.mcap" and video.name == "mine.mp4"
+    # Nothing named: --force means the defaults.
+    assert outputs.claim([taken], explicit=False, force=True, option="--log") == [taken]
+    with pytest.raises(outputs.OutputError, match="same file"):
+        outputs.claim([tmp_path / "a.mcap", tmp_path / "a.mcap"], explicit=True, force=True, option="--log")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--video", "clip"], ["--video clip", ".mp4 or .mkv or .mov"]),
+    (["--log", "run.txt"], ["--log run.txt", "must end in .mcap"]),
+])
+def test_output_names_the_writers_cannot_handle_are_refused_before_flying(argv, words, tmp_path, capsys,
+                                                                          monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    err = _refused(["fly", "--reference", "hover", *argv], capsys)
+    for word in words:
+        assert word in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_replaced_files_get_ordinary_permissions(tmp_path):
+    fresh = tmp_path / "new.png"
+    with outputs.replaced_atomically(fresh) as partial:
+        partial.write_bytes(b"png")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert fresh.stat().st_mode & 0o777 == 0o666 & ~umask
+    fresh.chmod(0o640)
+    with outputs.replaced_atomically(fresh) as partial:
+        partial.write_bytes(b"png again")
+    assert fresh.stat().st_mode & 0o777 == 0o640
+
+
 def test_an_output_folder_that_cannot_be_written_is_refused_before_flying(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("a file where a folder should be")

@@ -59,8 +59,29 @@ def test_crash_ends_the_run_with_its_status(mj_model):
 def test_controller_errors_and_interrupts_keep_the_flight_so_far(mj_model):
     run = simulate(MujocoPlant(mj_model), _Const(U_TRIM, fail_at=1.0), ConstantReference(), duration=3.0)
     assert run.status is RunStatus.CONTROLLER_ERROR and "boom" in run.reason and len(run.u) == 5
-    run = simulate(MujocoPlant(mj_model), _Const(U_TRIM, interrupt_at=0.6), ConstantReference(), duration=3.0)
+    run = simulate(MujocoPlant(mj_model), _Const(U_TRIM, interrupt_at=0.6), ConstantReference(), duration=3.0,
+                   stop_on_interrupt=True)
     assert run.status is RunStatus.INTERRUPTED and len(run.u) == 3
+
+
+def test_an_interrupt_ends_the_sinks_then_stops_a_caller_that_flies_many_runs(mj_model):
+    ended = []
+
+    class Sink:
+        def begin(self, info): ...
+        def record(self, step): ...
+        def end(self, run): ended.append(run)
+
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(3):  # a sweep-like loop: the first interrupt must end the loop, not one run
+            simulate(MujocoPlant(mj_model), _Const(U_TRIM, interrupt_at=0.6), ConstantReference(), duration=3.0,
+                     sinks=[Sink()])
+    assert len(ended) == 1 and ended[0].status is RunStatus.INTERRUPTED and len(ended[0].u) == 3
+
+
+def test_a_duration_shorter_than_one_control_period_is_refused(mj_model):
+    with pytest.raises(ValueError, match="at least one control period"):
+        simulate(MujocoPlant(mj_model), _Const(U_TRIM), ConstantReference(), duration=0.1)
 
 
 def test_a_non_finite_command_ends_the_run_before_it_reaches_the_physics(mj_model):

@@ -20,7 +20,7 @@ from quadsim.gl import GLUnavailable
 from quadsim.log import McapSink
 from quadsim.params import load_model
 from quadsim.quad import Quad
-from quadsim.render import render_run
+from quadsim.render import VIDEO_SUFFIXES, render_run
 from quadsim.plants import Plant
 from quadsim.runner import Controller, FlightVolume, Run, RunStatus, Sink, check_control_period, simulate
 
@@ -71,7 +71,7 @@ class Flight:
     def fly(self, sinks: Sequence[Sink] = ()) -> Run:
         """Fly it once (the controller is reset first, so a built controller can fly many)."""
         return simulate(self.plant, self.controller, self.reference, ts=self.ts, duration=self.duration,
-                        x0=self.x0, info=self.info, sinks=sinks, volume=self.volume)
+                        x0=self.x0, info=self.info, sinks=sinks, volume=self.volume, stop_on_interrupt=True)
 
 
 def build_controller(args: argparse.Namespace) -> Controller:
@@ -142,7 +142,12 @@ def _output_paths(args: argparse.Namespace, plant_name: str) -> tuple[Path, Path
     """The log and video paths, claimed before flying (see :mod:`quadsim.outputs`)."""
     name = args.name or f"{args.controller}-{args.reference}-{plant_name}"
     log_path = args.log or Path("renders") / f"{name}.mcap"
-    wanted = [log_path] if args.no_video else [log_path, args.video or log_path.with_suffix(".mp4")]
-    explicit = any(v is not None for v in (args.name, args.log, args.video))
-    claimed = outputs.claim(wanted, explicit=explicit, force=args.force, option="--name, --log or --video")
+    outputs.check_suffix(log_path, (".mcap",), option="--log")
+    wanted, named = [log_path], [args.log is not None or args.name is not None]
+    if not args.no_video:
+        video = args.video or log_path.with_suffix(".mp4")
+        outputs.check_suffix(video, VIDEO_SUFFIXES, option="--video")
+        wanted.append(video)
+        named.append(args.video is not None or named[0])
+    claimed = outputs.claim(wanted, explicit=named, force=args.force, option="--name, --log or --video")
     return claimed[0], (claimed[1] if len(claimed) > 1 else None)

@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"quadsim: warning: {log.recovery}", file=sys.stderr)
     model = render.load_render_model(log.model_xml)
     out = args.output or args.log.with_suffix(".png" if args.at is not None else ".mp4")
+    outputs.check_suffix(out, (".png", ".jpg") if args.at is not None else render.VIDEO_SUFFIXES, option="--output")
     out = outputs.claim([out], explicit=args.output is not None, force=args.force, option="--output")[0]
     if args.at is not None:
         print(render.render_still(log.run, out, args.at, model=model, settings=settings))
