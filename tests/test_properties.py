@@ -82,8 +82,12 @@ def test_offset_free_reaches_the_held_reference_on_a_perturbed_plant_or_says_why
     if run.status is RunStatus.COMPLETE:
         final = run.x[-1][[S.X, S.Y, S.Z, S.GAMMA]]
         np.testing.assert_allclose(final, TARGET, atol=2e-3)
-        # The estimate explains the offset: bias plus the weight change, in z-input units.
-        assert np.isfinite(run.d_hat[-1])
+        # The estimate explains the offset: the bias plus the weight change, in z-input units
+        # (thrust per rotor): hovering needs u_trim + v + bias = s m g / sum(kF), and the model
+        # holds height with v + d = 0, so d = bias - (s - 1) m g / sum(kF).
+        p = nominal_quad().params
+        expected = bias - (mass - 1.0) * p.mass * p.gravity / float(np.sum(p.thrust_gain))
+        assert run.d_hat[-1] == pytest.approx(expected, abs=1e-3)
     else:
         # A heavier or weaker quad may need more than the z input bound: a clear status.
         assert run.status is RunStatus.INFEASIBLE and "target" in run.reason, run.reason
