@@ -7,18 +7,27 @@ sweep's own default LocalCluster, so both paths fly the same table.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
 import shlex
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from quadsim import state as S
-from quadsim.cli import main
+from quadsim.cli import common, main
 from quadsim.errors import QuadsimError
 from quadsim.runner import Diagnostics, Run, RunStatus
-from quadsim.cli.sweeps import execute, results
+from quadsim.cli.sweeps import execute, flight, results
 from quadsim.cli.sweeps import metrics as M
 from quadsim.cli.sweeps import settings as ST
 from quadsim.cli.sweeps import spec as SP
@@ -69,10 +78,13 @@ def _digits(text: str) -> str:
 
 @pytest.fixture(scope="module")
 def cluster():
+    """One worker; a task whose worker dies is failed at once (KilledWorker), not retried elsewhere."""
+    import dask
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=":0") as c:
-        yield c
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=":0") as c:
+            yield c
 
 
 @pytest.fixture(scope="module")
@@ -101,6 +113,20 @@ def swept(cluster, tmp_path_factory):
     ("[[plot]]\nx = 'payload'\ny = 'fun'", "not a collected metric"),
     ("out = 'table.parquet'", "must be a .csv file"),
     ("[fixed\n", "is not valid TOML"),
+    ("out = 5", "out must be a file name (a string), got 5"),
+    ("[[plot]]\nx = 5\ny = 'success'", "[[plot]] x = 5 must be a name in quotes"),
+    ("[[plot]]\nx = 'payload'\ny = 'success'\nhue = 3", "[[plot]] hue = 3 must be a name in quotes"),
+    ("plot = 3", "plot must be [[plot]] tables"),
+    ("metrics = [['success']]", "metrics must be a non-empty list of metric names, got [['success']]"),
+    ("metrics = ['success', 'success']", "names a metric twice"),
+    # fly's own checks before it builds a controller, on every flight, naming the first bad one:
+    ("[fixed]\ncontroller = 'linear'\n[grid]\npoles = [[0.5, 0.6, 0.7], [0.1, 0.2, 0.3]]",
+     "flight 1 of 2 (quadsim fly --controller linear --poles 0.5 0.6 0.7): --poles applies only to"),
+    ("[grid]\nts = [0.2, 0.203]", "flight 2 of 2 (quadsim fly --ts 0.203): Ts = 0.203 s is not a whole"),
+    ("[fixed]\nreference = 'mpc'\ntarget = [0, 0, 1, 0]", "--target applies to --reference hover or step"),
+    ("[grid]\nbias = [0, -1.3]", "flight 2 of 2 (quadsim fly --bias -1.3): the rotors cannot carry this"),
+    ("[fixed]\nmodel = 'no-such-scene.xml'", "model file no-such-scene.xml not found"),
+    ("[fixed]\nvolume = [1, 0, -1, 1, -1, 1]", "--volume needs XMIN < XMAX"),
 ])
 def test_a_bad_spec_is_refused_in_one_line_before_any_flight(tmp_path, capsys, text, message):
     out = tmp_path / "never.csv"
@@ -111,12 +137,36 @@ def test_a_bad_spec_is_refused_in_one_line_before_any_flight(tmp_path, capsys, t
     assert not out.exists()
 
 
+@pytest.mark.parametrize("settings", [
+    {"bias": b, "payload": m, "mass_scale": s} for b in (0.0, -0.79, -0.8, 0.8) for m in (0.0, 2.0)
+    for s in (1.0, 1.5)] + [{"plant": "analytic", "bias": b} for b in (-0.79, -0.8)])
+def test_the_spec_checks_a_flight_as_its_plant_would(settings):
+    """flight.check judges hovering on the nominal plant's parameters with the disturbance applied:
+    it must refuse exactly what building the disturbed plant (fly's check) refuses."""
+    args = ST.parse(settings)
+    try:
+        common.build_plant(args)
+        expected = None
+    except QuadsimError as exc:
+        expected = str(exc)
+    try:
+        flight.check(args)
+        got = None
+    except QuadsimError as exc:
+        got = str(exc)
+    assert got == expected
+
+
 def test_param_axes_parse_numbers_words_and_vectors():
     assert SP.parse_param("r-weight=1,10,100") == ("r_weight", [1, 10, 100])
     assert SP.parse_param("start=0 0 1 0,1 0 0 0.5") == ("start", [[0, 0, 1, 0], [1, 0, 0, 0.5]])
     assert SP.parse_param("controller=linear,nmpc") == ("controller", ["linear", "nmpc"])
     with pytest.raises(QuadsimError, match="KEY=V1,V2"):
         SP.parse_param("r_weight")
+    # Without a spec file, the axes name the table: two --param sweeps do not share one.
+    axes = SP.build({}, params=["r_weight=1,10", "reference=hover"])
+    assert axes.out == Path("renders/sweeps/r_weight-reference.csv")
+    assert SP.build({}, name="study", params=["r_weight=1"]).out == Path("renders/sweeps/study.csv")
 
 
 def test_grid_times_seeded_random_samples():
@@ -245,7 +295,7 @@ def test_a_flight_that_crashes_is_a_row_with_its_status(cluster, tmp_path, capsy
     assert main(argv) == 0
     rows = {r["bias"]: r for r in results.read(out)}
     fell = rows["-0.5"]
-    assert fell["status"] not in ("complete", "refused", "error") and fell["success"] == "false", fell
+    assert fell["status"] == "collision" and fell["success"] == "false", fell
     assert float(fell["duration_s"]) < 2.4 and rows["0.0"]["status"] == "complete"
     logs = sorted(p.name for p in (tmp_path / "crash-logs").iterdir())
     assert logs == sorted(f"{r['id']}.mcap" for r in rows.values())
@@ -255,7 +305,132 @@ def test_sweep_plot_writes_a_png(swept, tmp_path, capsys):
     _, table = swept
     assert (table.parent / "cluster-position_rmse_m-vs-r_weight-by-start.png").stat().st_size > 0  # the spec's plot
     png = tmp_path / "rate.png"
+    capsys.readouterr()
     assert main(["sweep-plot", str(table), "--x", "start", "--y", "success", "-o", str(png)]) == 0
-    assert png.stat().st_size > 0
+    assert png.stat().st_size > 0 and capsys.readouterr() == (f"{png}\n", "")
+    # A folder gets the default name inside it; drawing it again replaces it, and says so.
+    folder = tmp_path / "plots"
+    folder.mkdir()
+    inside = folder / "cluster-success-vs-start.png"
+    for err in ("", f"quadsim: replaced the existing {inside}\n"):
+        assert main(["sweep-plot", str(table), "--x", "start", "--y", "success", "-o", str(folder)]) == 0
+        assert capsys.readouterr() == (f"{inside}\n", err) and inside.stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plots", "rate.png"]
+    plain = str(tmp_path / "plain")
+    assert main(["sweep-plot", str(table), "--x", "start", "--y", "success", "-o", plain]) == 2
+    assert "neither a folder nor an image file name" in capsys.readouterr().err
     assert main(["sweep-plot", str(table), "--x", "r_weight", "--y", "happiness"]) == 2
     assert "no metric 'happiness'" in capsys.readouterr().err
+
+
+def test_a_table_of_another_spec_is_refused_and_fresh_starts_it_again(swept, cluster, tmp_path, capsys):
+    out = tmp_path / "shared.csv"
+    out.write_bytes(swept[1].read_bytes())
+    hover = STEP.split("[fixed]")[0] + "[fixed]\nreference = 'hover'\nduration = 1.6\n"
+    other = _spec(tmp_path, hover, "hover")
+    argv = ["sweep", str(other), "--out", str(out), "--scheduler", cluster.scheduler_address]  # same columns
+    before = out.read_bytes()
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{out} holds 6 rows that this spec does not fly" in err and "--fresh" in err
+    assert len(err.splitlines()) == 1
+    assert out.read_bytes() == before
+    assert main([*argv, "--fresh"]) == 0
+    rows = results.read(out)
+    # fly's default R (an empty cell), the hover spec's only flight:
+    assert [(r["r_weight"], r["reference"], r["status"]) for r in rows] == [("", "hover", "complete")]
+
+
+def test_the_worker_lru_keeps_the_last_used():
+    cache, built = flight.LRU(2), []
+
+    def build(key):
+        built.append(key)
+        return key.upper()
+
+    for key in "abacad":
+        assert cache.get(key, lambda: build(key))[0] == key.upper()
+    # a, b built; a used again (b is now the oldest), c built (b dropped), a used, d built (c dropped).
+    assert built == ["a", "b", "c", "d"] and len(cache) == 2 and "a" in cache and "d" in cache
+    assert cache.get("b", lambda: build("b")) == ("B", True)
+    assert flight.CONTROLLER_CACHE == 8 and flight._CONTROLLERS.size == flight.CONTROLLER_CACHE
+
+
+def test_a_flight_whose_worker_dies_is_interrupted_and_flown_again(cluster, tmp_path):
+    """A worker killed mid-flight is the infrastructure, not the flight: interrupted, and re-run flies it."""
+    from distributed import Client
+
+    fixed = {"reference": "hover", "duration": 30.0, "r_weight": 7.0}
+    spec = SP.build({"fixed": fixed, "metrics": ["success"]}, out=tmp_path / "killed.csv")
+    with Client(cluster) as c:
+        (pid,) = c.run(os.getpid).values()
+
+        def kill_when_busy():
+            while not any(c.processing().values()):
+                time.sleep(0.01)
+            os.kill(pid, signal.SIGKILL)
+
+        killer = threading.Thread(target=kill_when_busy)
+        killer.start()
+        result = execute.run(spec, scheduler=cluster.scheduler_address)
+        killer.join()
+        (row,) = results.read(spec.out)
+        assert result.statuses == {"interrupted": 1} and row["status"] == "interrupted", row
+        assert "KilledWorker" in row["reason"] and "re-run" in row["reason"]
+        c.wait_for_workers(1, timeout=60)
+    again = execute.run(spec, scheduler=cluster.scheduler_address)
+    assert (again.skipped, again.flown) == (0, 1) and results.read(spec.out)[0]["status"] == "complete"
+
+
+INTERRUPTED = """
+metrics = ["success", "position_rmse_m"]
+[fixed]
+reference = "hover"
+duration = 10
+[grid]
+r_weight = [1, 2, 3]
+[[plot]]
+x = "r_weight"
+y = "success"
+"""
+
+
+def _workers(proc: psutil.Process) -> list[psutil.Process]:
+    out = []
+    for child in proc.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if "spawn_main" in " ".join(child.cmdline()):
+                out.append(child)
+    return out
+
+
+@pytest.mark.parametrize("when", ["starting", "flying"])
+def test_ctrl_c_stops_a_real_sweep_keeping_its_rows(when, cluster, tmp_path):
+    """Ctrl-C at the terminal (SIGINT to the process group) while the local cluster starts or flies."""
+    spec, out = _spec(tmp_path, INTERRUPTED, "ctrl-c"), tmp_path / "ctrl-c.csv"
+    code = "import sys; from quadsim.cli import main; sys.exit(main(sys.argv[1:]))"
+    argv = [sys.executable, "-c", code, "sweep", str(spec), "--workers", "1", "--out", str(out)]
+    proc = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline, seen = time.monotonic() + 60, []
+    while time.monotonic() < deadline and proc.poll() is None:
+        seen = seen or _workers(psutil.Process(proc.pid))
+        rows = len(out.read_text().splitlines()) - 1 if out.exists() else 0
+        if seen and (when == "starting" or rows >= 1):
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert len(err.splitlines()) == 1 and "sweep interrupted" in err, err  # one line, no traceback
+    assert seen and not [w for w in seen if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+    statuses = [r["status"] for r in results.read(out)]
+    finished = 0 if when == "starting" else 1
+    assert len(statuses) == 3 and statuses.count("complete") >= finished
+    assert statuses[statuses.count("complete"):] == ["interrupted"] * (3 - statuses.count("complete"))
+    assert not list(tmp_path.glob("*.png"))  # no plots of a half-flown sweep
+    kept = statuses.count("complete")
+    again = execute.run(SP.build(SP.load(spec), out=out), scheduler=cluster.scheduler_address)
+    assert (again.skipped, again.flown) == (kept, 3 - kept)
+    assert [r["status"] for r in results.read(out)] == ["complete"] * 3

@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from matplotlib.backend_bases import FigureCanvasBase
+
 from quadsim import plots
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
@@ -29,7 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a grid axis (repeatable; replaces the spec's axis of that name); "
                         "multi-value settings space separated, e.g. start='0 0 0 0,1 0 0 0'")
     p.add_argument("--out", type=Path, default=None, metavar="CSV",
-                   help="results table (default: the spec's out, else renders/sweeps/SPEC.csv)")
+                   help="results table (default: the spec's out, else renders/sweeps/SPEC.csv; "
+                        "without a spec renders/sweeps/AXIS1-AXIS2-....csv from the --param axes)")
+    p.add_argument("--fresh", action="store_true",
+                   help="empty the results table first and fly every flight (default: resume it; "
+                        "a table holding rows this spec does not fly is refused)")
     p.add_argument("--logs", action="store_true", default=None, help="write each flight's MCAP log")
     p.add_argument("--workers", type=common.positive_int, default=None,
                    help="local worker processes (default: all cores)")
@@ -46,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--y", required=True, metavar="METRIC", help="metric on the y axis (mean per group)")
     q.add_argument("--hue", default=None, metavar="SETTING", help="one line per value of this setting")
     q.add_argument("-o", "--output", type=Path, default=None, metavar="PNG",
-                   help="image (default beside RESULTS: STEM-Y-vs-X.png)")
+                   help="image file (.png, .pdf, .svg), or a folder for STEM-Y-vs-X.png "
+                        "(default: that name beside RESULTS); an existing image is replaced")
     q.set_defaults(func=run_plot)
 
 
@@ -59,34 +66,57 @@ def run(args: argparse.Namespace) -> int:
     if args.spec is None and not args.param:
         raise QuadsimError("name a sweep spec (TOML) or give --param KEY=V1,V2,... (see examples/sweeps/)")
     raw = SP.load(args.spec) if args.spec is not None else {}
-    name = args.spec.stem if args.spec is not None else "sweep"
+    name = args.spec.stem if args.spec is not None else None
     spec = SP.build(raw, name=name, params=args.param, out=args.out, logs=args.logs)
     planned = execute.plan(spec)
     if args.dry_run:
-        print(f"{len(planned)} flights, results in {spec.out}")
+        _, done = execute.table(spec, planned) if not args.fresh else (None, set())
+        print(f"{len(planned)} flights ({len(done)} already in the table), results in {spec.out}")
         return 0
-    result = execute.run(spec, workers=args.workers, scheduler=args.scheduler)
+    result = execute.run(spec, workers=args.workers, scheduler=args.scheduler, fresh=args.fresh)
     rows = [("flights in the spec", result.total), ("already in the table (skipped)", result.skipped),
             ("flown now", result.flown), *((f"  {s}", n) for s, n in sorted(result.statuses.items())),
             ("wall time [s]", result.wall_s), ("flights per second", result.flights_per_s),
             ("results", str(spec.out))]
     common.print_table(rows, ("sweep", "value"))
-    table = results.read(spec.out)
-    for p in spec.plots:
-        path = plots.save(P.figure(table, x=p.x, y=p.y, hue=p.hue, title=name),
-                          P.default_path(spec.out, x=p.x, y=p.y, hue=p.hue))
-        print(f"plot: {path}")
-    if result.interrupted:
+    if result.interrupted:  # no plots of a half-flown sweep: the next run draws them
         print(f"quadsim: sweep interrupted; {result.flown} flights kept in {spec.out}, re-run to fly the rest",
               file=sys.stderr)
         return 130
+    table = results.read(spec.out)
+    for p in spec.plots:
+        path, replaced = _save(P.figure(table, x=p.x, y=p.y, hue=p.hue, title=name or spec.out.stem),
+                               P.default_path(spec.out, x=p.x, y=p.y, hue=p.hue))
+        print(f"plot: {path}" + (" (replaced)" if replaced else ""))
     return 0
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    """``quadsim sweep-plot``: draw the plot, print its path."""
+    """``quadsim sweep-plot``: draw the plot, print its path (and on stderr whether it replaced one)."""
+    default = P.default_path(args.results, x=args.x, y=args.y, hue=args.hue)
+    path = _plot_path(args.output, default)
     table = results.read(args.results)
-    fig = P.figure(table, x=args.x, y=args.y, hue=args.hue, title=args.results.stem)
-    path = plots.save(fig, args.output or P.default_path(args.results, x=args.x, y=args.y, hue=args.hue))
+    path, replaced = _save(P.figure(table, x=args.x, y=args.y, hue=args.hue, title=args.results.stem), path)
     print(path)
+    if replaced:
+        print(f"quadsim: replaced the existing {path}", file=sys.stderr)
     return 0
+
+
+def _plot_path(output: Path | None, default: Path) -> Path:
+    """Where ``-o`` puts the plot: the file it names, or the default name inside the folder it names."""
+    if output is None:
+        return default
+    if output.is_dir():
+        return output / default.name
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if output.suffix.lstrip(".").lower() not in formats:
+        raise QuadsimError(f"-o {output} is neither a folder nor an image file name; end it in .png, .pdf "
+                           f"or .svg (or another of {', '.join(sorted(formats))})")
+    return output
+
+
+def _save(fig, path: Path) -> tuple[Path, bool]:
+    """Write a plot; its path and whether it replaced one (plots are regenerated artifacts)."""
+    replaced = path.exists()
+    return plots.save(fig, path), replaced

@@ -2,20 +2,32 @@
 
 One code path: ``client.submit`` per flight and ``as_completed``, whether the client talks to a
 :class:`distributed.LocalCluster` started here (processes, one thread each) or to a scheduler
-given by address. Rows are written as flights finish; Ctrl-C cancels what is left, writes those
-flights as ``interrupted`` rows (flown again on the next run) and keeps every finished row.
+given by address. Rows are written as flights finish; Ctrl-C (or SIGTERM) cancels what is left,
+writes those flights as ``interrupted`` rows (flown again on the next run) and keeps every
+finished row. A flight whose worker was lost (killed, its connection closed) is ``interrupted``
+too; ``error`` is kept for an exception raised by the flight itself.
+
+The LocalCluster's workers ignore SIGINT (started with it blocked, then a preload,
+:func:`flight.dask_setup`): the terminal sends Ctrl-C to the whole process group, and it is the
+sweep's to handle. While the cluster
+starts and while it closes, Ctrl-C and SIGTERM are deferred: the cluster comes up (or down)
+whole, then the interrupt is raised, so no worker is left behind and Dask has no half-started
+cluster to complain about at exit.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import dataclasses
+import logging
 import os
 import signal
 import sys
 import threading
 import time
 from collections import Counter
+from multiprocessing import resource_tracker
 from typing import Iterator
 
 from quadsim.errors import QuadsimError
@@ -60,7 +72,11 @@ def plan(spec: SweepSpec) -> dict[str, dict]:
 
 @contextlib.contextmanager
 def client(*, workers: int | None = None, scheduler: str | None = None) -> Iterator:
-    """A Dask client: on the cluster at ``scheduler``, else on a new LocalCluster of ``workers`` processes."""
+    """A Dask client: on the cluster at ``scheduler``, else on a new LocalCluster of ``workers`` processes.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C or SIGTERM came while the local cluster started (it is closed).
+    """
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -73,63 +89,129 @@ def client(*, workers: int | None = None, scheduler: str | None = None) -> Itera
             yield c
         return
     n = workers or os.cpu_count() or 1
-    with _workers_ignore_ctrl_c():
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
-    with cluster, Client(cluster) as c:
+    cluster = c = None
+    with _interrupts_deferred() as starting:
+        try:
+            # Workers log errors only: a flight cancelled by Ctrl-C is not worth a warning.
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   preload=[WORKER_PRELOAD], silence_logs=logging.ERROR)
+            c = Client(cluster)
+        except Exception:
+            _close(c, cluster)
+            if starting.signal is None:
+                raise
+            raise KeyboardInterrupt from None  # a worker stopped by that Ctrl-C before it ignored it
+    try:
+        if starting.signal is not None:
+            raise KeyboardInterrupt
         yield c
+    finally:
+        with _interrupts_deferred():  # a second Ctrl-C must not leave workers behind
+            _close(c, cluster)
+
+
+def _close(*things) -> None:
+    for thing in things:
+        if thing is not None:
+            thing.close()
+
+
+# Run in each LocalCluster worker as it starts: it ignores SIGINT (flight.dask_setup).
+WORKER_PRELOAD = "quadsim.cli.sweeps.flight"
+
+
+class _Deferred:
+    """The first SIGINT or SIGTERM received while deferred (None: none)."""
+
+    signal: str | None = None
+
+    def handle(self, signum: int, _frame) -> None:
+        self.signal = self.signal or signal.Signals(signum).name
 
 
 @contextlib.contextmanager
-def _workers_ignore_ctrl_c() -> Iterator[None]:
-    """Start worker processes with SIGINT ignored (inherited): Ctrl-C at the terminal reaches the
-    whole process group, and it is the sweep's to handle (rows kept, cluster closed), not theirs."""
+def _interrupts_deferred() -> Iterator[_Deferred]:
+    """Record Ctrl-C and SIGTERM instead of raising them mid-way (off the main thread: no change).
+
+    SIGINT is also blocked meanwhile: the threads Dask starts here and the worker processes they
+    spawn inherit the mask, so a Ctrl-C at the terminal cannot stop a worker while it imports,
+    before its preload ignores SIGINT; here it stays pending and reaches the handler on unblocking.
+    """
+    deferred = _Deferred()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield deferred
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # multiprocessing starts its resource tracker on the first spawn and then unblocks SIGINT in the
+    # spawning thread, whatever its mask was: started here first, it leaves the mask alone.
+    resource_tracker.ensure_running()
+    previous = {s: signal.signal(s, deferred.handle) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        yield
+        yield deferred
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending Ctrl-C is handled here
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
-def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None) -> SweepResult:
+def table(spec: SweepSpec, planned: dict[str, dict], *,
+          fresh: bool = False) -> tuple[R.ResultsTable, set[str]]:
+    """The spec's results table and the ids already finished in it (none with ``fresh``: it is emptied).
+
+    Raises:
+        QuadsimError: the table holds rows this spec does not fly (another spec's, or this one
+            before its settings changed): mixing them would put them into its plots.
+    """
+    if fresh:
+        spec.out.unlink(missing_ok=True)
+    results = R.ResultsTable(spec.out, R.columns(spec.metrics))
+    foreign = set(results.rows()) - set(planned)
+    if foreign:
+        raise QuadsimError(f"{spec.out} holds {len(foreign)} rows that this spec does not fly (another "
+                           "spec's, or its settings changed); pass --out NEW.csv to keep both, or --fresh "
+                           "to fly this spec into it from scratch")
+    return results, results.finished() & set(planned)
+
+
+def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
+        fresh: bool = False) -> SweepResult:
     """Fly every flight of ``spec`` not already finished in its table; rows appended as they finish."""
     from distributed import as_completed
     from tqdm import tqdm
 
     start = time.perf_counter()
     planned = plan(spec)
-    table = R.ResultsTable(spec.out, R.columns(spec.metrics))
-    done = table.finished() & set(planned)
-    todo = [rid for rid in planned if rid not in done]
+    rows, done = table(spec, planned, fresh=fresh)
+    pending = [rid for rid in planned if rid not in done]
     statuses: Counter = Counter()
     flown, interrupted = 0, False
     try:
-        if todo:
+        if pending:
             with client(workers=workers, scheduler=scheduler) as c:
                 futures = {c.submit(fly_one, planned[rid]["flight"], spec.metrics, _log_path(spec, rid),
-                                    pure=False): rid for rid in todo}
+                                    pure=False): rid for rid in pending}
                 bar = tqdm(total=len(futures), desc="sweep", unit="flight", disable=None, file=sys.stderr)
                 try:
                     for future in as_completed(futures):
                         rid = futures.pop(future)
                         row = {**planned[rid]["row"], **_outcome(future)}
-                        table.append(row)
+                        # Off the pending list first: a Ctrl-C during the write leaves the row whole
+                        # (kept) or cut off (flown again), never overwritten by an interrupted row.
+                        pending.remove(rid)
+                        rows.append(row)
                         statuses[row["status"]] += 1
                         flown += 1
                         bar.update()
-                except KeyboardInterrupt:
-                    interrupted = True
-                    c.cancel(list(futures))
-                    reason = "the sweep was stopped before this flight finished; re-run to fly it"
-                    for rid in futures.values():
-                        table.append({**planned[rid]["row"], "status": RunStatus.INTERRUPTED.value, "reason": reason})
-                    statuses[RunStatus.INTERRUPTED.value] += len(futures)
-                finally:
+                finally:  # what is left is cancelled when the client closes (its futures are released)
                     bar.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        reason = "the sweep was stopped before this flight finished; re-run to fly it"
+        for rid in pending:
+            rows.append({**planned[rid]["row"], "status": RunStatus.INTERRUPTED.value, "reason": reason})
+        statuses[RunStatus.INTERRUPTED.value] += len(pending)
     finally:
-        table.compact(list(planned))
+        rows.compact(list(planned))
     return SweepResult(total=len(planned), skipped=len(done), flown=flown, statuses=statuses,
                        wall_s=time.perf_counter() - start, interrupted=interrupted)
 
@@ -139,8 +221,16 @@ def _log_path(spec: SweepSpec, rid: str) -> str | None:
 
 
 def _outcome(future) -> dict:
-    """A finished future's row part; a lost worker or a failed task is an ``error`` row, not a lost sweep."""
+    """A finished future's row part. ``fly_one`` returns a row for whatever the flight raises, so an
+    exception here comes from the infrastructure: a lost worker or connection is an ``interrupted``
+    row (flown again on the next run); anything else (say, a worker without quadsim) is ``error``."""
+    from distributed import KilledWorker
+
     exc = future.exception()
-    if exc is not None:
-        return {"status": "error", "reason": f"{type(exc).__name__}: {exc}"}
-    return future.result()
+    if exc is None:
+        return future.result()
+    reason = f"{type(exc).__name__}: {exc}"
+    if isinstance(exc, (KilledWorker, OSError, TimeoutError, asyncio.CancelledError)):  # CommClosedError too
+        return {"status": RunStatus.INTERRUPTED.value,
+                "reason": f"its worker was lost ({reason}); re-run to fly it"}
+    return {"status": "error", "reason": reason}

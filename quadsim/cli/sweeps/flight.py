@@ -4,29 +4,101 @@ Building a controller is the expensive part of a short flight (the linear MPC's 
 and QPs ~0.6 s, the NMPC's functions ~0.1 s; a 10 s flight takes 0.1-0.5 s), so each worker
 process keeps the controllers it built, keyed by the settings a controller is built from, and
 flies every later flight with the same settings on the same object (``simulate`` resets it
-first). The plant is cheap and built per flight, with the flight's own disturbances.
+first; the last :data:`CONTROLLER_CACHE` used are kept). The plant is built per flight, with the
+flight's own disturbances. :func:`check` runs fly's cheap checks (everything but the controller's
+feasible start) on the parent for every flight of a spec, and here before a controller is built.
+
+A LocalCluster's workers load this module as a Dask preload (:func:`dask_setup`): they ignore
+Ctrl-C, which the terminal sends to the whole process group, so that the sweep alone handles it.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import functools
 import json
 import os
+import signal
 import socket
+import threading
 import time
+import types
 from pathlib import Path
 from typing import Any
 
 from quadsim.cli import common, fly
 from quadsim.errors import QuadsimError
 from quadsim.log import McapSink
-from quadsim.runner import Controller
+from quadsim.plants import Plant, check_can_hover
+from quadsim.runner import Controller, check_control_period
 from quadsim.cli.sweeps import metrics as M
 from quadsim.cli.sweeps import settings as S
 
+# Controllers a worker keeps (least recently used dropped first): a sweep's flights are submitted
+# grid point by grid point, so a few cover its reuse while bounding the memory (an NMPC with a
+# long horizon holds its CasADi functions; a linear MPC its QPs and invariant sets).
+CONTROLLER_CACHE = 8
+
+
+class LRU:
+    """A dict of at most ``size`` values by key, the least recently used dropped first."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._values: collections.OrderedDict[str, Any] = collections.OrderedDict()
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._values
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def get(self, key: str, build) -> tuple[Any, bool]:
+        """The value of ``key`` (``build()`` on a miss, dropping the oldest beyond ``size``), and whether
+        it was built."""
+        if key in self._values:
+            self._values.move_to_end(key)
+            return self._values[key], False
+        value = self._values[key] = build()
+        while len(self._values) > self.size:
+            self._values.popitem(last=False)
+        return value, True
+
+
 # This worker's built controllers, by the settings they were built from.
-_CONTROLLERS: dict[str, Controller] = {}
+_CONTROLLERS = LRU(CONTROLLER_CACHE)
+
+
+def dask_setup(worker) -> None:
+    """Dask preload hook, run in each LocalCluster worker process: ignore SIGINT (see the module doc)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@functools.lru_cache(maxsize=4)
+def _nominal_plant(plant: str, model: str | None) -> Plant:
+    """The plant without disturbances (compiling the MJCF is ~40 ms: once per plant and model)."""
+    return common.build_plant(argparse.Namespace(plant=plant, model=model, bias=0.0, payload=0.0,
+                                                 mass_scale=1.0, inertia_scale=1.0))
+
+
+def check(args: argparse.Namespace) -> None:
+    """The checks ``quadsim fly`` runs before it builds the controller (QuadsimError or ValueError).
+
+    The same as :func:`quadsim.cli.fly.prepare`'s: options of another controller, the model file,
+    the rotors able to hover under the disturbance, Ts a multiple of the physics step, the
+    reference and the flight volume. The plant is the nominal one (cached) with the flight's
+    disturbance applied to its parameters, exactly what the plant built with it would check, in
+    microseconds instead of an MJCF compile per flight (500 random payloads: 20 s).
+    """
+    common.check_controller_options(args)
+    nominal = _nominal_plant(args.plant, args.model)
+    disturbance = common.disturbance(args)  # a negative payload is refused here
+    check_can_hover(types.SimpleNamespace(params=disturbance.apply(nominal.params), disturbance=disturbance))
+    check_control_period(nominal, args.ts)
+    common.build_reference(args)
+    common.flight_volume(args)
 
 
 @functools.cache
@@ -40,12 +112,9 @@ def controller_settings() -> tuple[str, ...]:
 def _controller(args: argparse.Namespace) -> tuple[Controller, float]:
     """The cached controller for args (built on a miss) and the seconds spent building it."""
     key = json.dumps({k: getattr(args, k) for k in controller_settings()}, sort_keys=True, default=str)
-    if key in _CONTROLLERS:
-        return _CONTROLLERS[key], 0.0
     start = time.perf_counter()
-    controller = fly.build_controller(args)
-    _CONTROLLERS[key] = controller
-    return controller, time.perf_counter() - start
+    controller, built = _CONTROLLERS.get(key, lambda: fly.build_controller(args))
+    return controller, (time.perf_counter() - start) if built else 0.0
 
 
 @functools.cache
@@ -67,6 +136,7 @@ def fly_one(flight: dict[str, Any], metric_names: tuple[str, ...], log_path: str
     row: dict[str, Any] = {"setup_s": 0.0, "worker": f"{socket.gethostname()}:{os.getpid()}"}
     try:
         args = S.parse(flight)
+        check(args)  # a bad flight is refused before a controller is built for it
         controller, row["setup_s"] = _controller(args)
         prepared = fly.prepare(args, controller=controller)
         sinks = []

@@ -6,7 +6,9 @@ A spec names fixed settings, a ``[grid]`` (cartesian product of value lists) and
 lo and hi may be lists, drawn component by component). The flights are every grid point
 combined with every random sample (the same samples at every grid point, so grid points are
 compared on the same starts). Settings are ``quadsim fly`` options (see ``settings``);
-the whole spec, every flight included, is validated before anything flies.
+the whole spec is validated before anything flies: its keys and types, and every flight with
+fly's parser and the checks fly runs before it builds a controller (:func:`flight.check`). Only
+a start outside the controller's feasible set is left to the flight (a ``refused`` row).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from quadsim.errors import QuadsimError
+from quadsim.cli.sweeps import flight as F
 from quadsim.cli.sweeps import metrics as M
 from quadsim.cli.sweeps import settings as S
 
@@ -107,11 +110,15 @@ def _scalar(text: str) -> Any:
     return text
 
 
-def build(raw: dict, *, name: str = "sweep", params: list[str] = (), out: Path | None = None,
+def build(raw: dict, *, name: str | None = None, params: list[str] = (), out: Path | None = None,
           logs: bool | None = None) -> SweepSpec:
     """The validated spec from its TOML table, ``--param`` grid axes (added to, or replacing, the
-    file's) and command-line overrides. Every flight is parsed once here, so a bad value fails
-    before the first flight."""
+    file's) and command-line overrides. Every flight is parsed and checked here (:func:`check_flights`),
+    so a bad value fails before the first flight.
+
+    ``name`` (the spec file's stem) names the default table; without it, the grid's axes do
+    (``renders/sweeps/r_weight-reference.csv``), so two ``--param`` sweeps keep separate tables.
+    """
     _known(raw, TOP_LEVEL, "top-level key")
     fixed = {S.normalize(k): v for k, v in _table(raw, "fixed").items()}
     grid = {S.normalize(k): _list(v, f"grid.{k}") for k, v in _table(raw, "grid").items()}
@@ -129,21 +136,38 @@ def build(raw: dict, *, name: str = "sweep", params: list[str] = (), out: Path |
     if clash:
         raise QuadsimError(f"setting(s) {', '.join(sorted(clash))} given more than once (fixed, grid, random)")
     metrics = raw.get("metrics", list(M.METRICS))
-    if not isinstance(metrics, list) or not metrics:
-        raise QuadsimError("metrics must be a non-empty list of metric names")
+    if not (isinstance(metrics, list) and metrics and all(isinstance(m, str) for m in metrics)):
+        raise QuadsimError(f"metrics must be a non-empty list of metric names, got {metrics!r}")
+    if len(set(metrics)) < len(metrics):
+        raise QuadsimError(f"metrics names a metric twice: {metrics!r}")
     M.check(metrics)
     logs_value = raw.get("logs", False) if logs is None else logs
     if not isinstance(logs_value, bool):
         raise QuadsimError(f"logs must be true or false, got {logs_value!r}")
-    out_path = out or Path(raw.get("out", DEFAULT_OUT / f"{name}.csv"))
+    if not isinstance(raw.get("out", ""), str):
+        raise QuadsimError(f"out must be a file name (a string), got {raw['out']!r}")
+    default = DEFAULT_OUT / f"{name or '-'.join(grid) or 'sweep'}.csv"
+    out_path = out or Path(raw.get("out", default))
     if out_path.suffix != ".csv":
         raise QuadsimError(f"the results table must be a .csv file, got {out_path}")
+    plots = raw.get("plot", [])
+    if not isinstance(plots, list):
+        raise QuadsimError("plot must be [[plot]] tables with x, y and optionally hue")
     spec = SweepSpec(out=out_path, logs=logs_value, metrics=tuple(metrics), fixed=fixed, grid=grid,
                      random=random, n=n if random else 0, seed=seed,
-                     plots=tuple(_plot(p, metrics) for p in raw.get("plot", [])))
-    for flight in flights(spec):
-        S.parse(flight)
+                     plots=tuple(_plot(p, metrics) for p in plots))
+    check_flights(flights(spec))
     return spec
+
+
+def check_flights(specified: list[dict[str, Any]]) -> None:
+    """Parse every flight with fly's parser and run fly's checks; QuadsimError naming the first bad one."""
+    for i, flight in enumerate(specified, 1):
+        args = S.parse(flight)
+        try:
+            F.check(args)
+        except (QuadsimError, ValueError, FileNotFoundError) as exc:
+            raise QuadsimError(f"flight {i} of {len(specified)} ({S.command(flight)}): {exc}") from None
 
 
 def _known(table: dict, valid: tuple[str, ...], what: str) -> None:
@@ -188,12 +212,12 @@ def _plot(raw: Any, metrics: list[str]) -> Plot:
     _known(raw, PLOT_KEYS, "[[plot]] key")
     if "x" not in raw or "y" not in raw:
         raise QuadsimError("each [[plot]] needs x (a setting) and y (a metric)")
+    wrong = [f"{k} = {v!r}" for k, v in raw.items() if not isinstance(v, str)]
+    if wrong:
+        raise QuadsimError(f"[[plot]] {wrong[0]} must be a name in quotes (x and hue a setting, y a metric)")
     if raw["y"] not in metrics:
         raise QuadsimError(f"[[plot]] y = {raw['y']!r} is not a collected metric; "
                            f"choose one of {', '.join(metrics)}")
-    for key in ("x", "hue"):
-        if raw.get(key) is not None:
-            S.normalize(raw[key])
     return Plot(x=S.normalize(raw["x"]), y=raw["y"], hue=S.normalize(raw["hue"]) if raw.get("hue") else None)
 
 
