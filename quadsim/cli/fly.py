@@ -19,6 +19,7 @@ from quadsim.cli import common
 from quadsim.gl import GLUnavailable
 from quadsim.log import McapSink
 from quadsim.params import load_model
+from quadsim.plants import check_can_hover
 from quadsim.quad import Quad
 from quadsim.render import VIDEO_SUFFIXES, render_run
 from quadsim.plants import Plant
@@ -85,9 +86,8 @@ def prepare(args: argparse.Namespace, *, controller: Controller | None = None) -
     Raises:
         QuadsimError, ValueError: bad settings or a start the controller cannot fly from.
     """
-    common.check_controller_options(args)
     plant = common.build_plant(args)
-    check_control_period(plant, args.ts)  # before the controller's build, which takes a while
+    check_settings(args, plant)  # before the controller's build, which takes a while
     reference, x0 = common.build_reference(args)
     volume = common.flight_volume(args)
     controller = controller if controller is not None else build_controller(args)
@@ -102,6 +102,20 @@ def prepare(args: argparse.Namespace, *, controller: Controller | None = None) -
         "volume": {"lower": volume.lower, "upper": volume.upper},
     }
     return Flight(plant, reference, x0, controller, args.ts, flight_duration(args), volume, info)
+
+
+def check_settings(args: argparse.Namespace, plant) -> None:
+    """Every check of a flight's settings that needs no controller (QuadsimError or ValueError).
+
+    Options of another controller, rotors able to hover under the disturbance, Ts a multiple of
+    the physics step, the reference and the flight volume. ``plant`` needs only ``params``,
+    ``disturbance`` and ``timestep`` (a sweep checks hundreds of flights against one plant).
+    """
+    common.check_controller_options(args)
+    check_can_hover(plant)
+    check_control_period(plant, args.ts)
+    common.build_reference(args)
+    common.flight_volume(args)
 
 
 def flight_duration(args: argparse.Namespace) -> float:

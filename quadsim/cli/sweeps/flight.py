@@ -30,8 +30,8 @@ from typing import Any
 from quadsim.cli import common, fly
 from quadsim.errors import QuadsimError
 from quadsim.log import McapSink
-from quadsim.plants import Plant, check_can_hover
-from quadsim.runner import Controller, check_control_period
+from quadsim.plants import Plant
+from quadsim.runner import Controller
 from quadsim.cli.sweeps import metrics as M
 from quadsim.cli.sweeps import settings as S
 
@@ -86,19 +86,16 @@ def _nominal_plant(plant: str, model: str | None) -> Plant:
 def check(args: argparse.Namespace) -> None:
     """The checks ``quadsim fly`` runs before it builds the controller (QuadsimError or ValueError).
 
-    The same as :func:`quadsim.cli.fly.prepare`'s: options of another controller, the model file,
-    the rotors able to hover under the disturbance, Ts a multiple of the physics step, the
-    reference and the flight volume. The plant is the nominal one (cached) with the flight's
-    disturbance applied to its parameters, exactly what the plant built with it would check, in
-    microseconds instead of an MJCF compile per flight (500 random payloads: 20 s).
+    :func:`quadsim.cli.fly.check_settings` itself, on the nominal plant (cached; the model file
+    is checked by building it) with the flight's disturbance applied to its parameters: exactly
+    what the plant built with it would check, in microseconds instead of an MJCF compile per
+    flight (500 random payloads: 20 s).
     """
-    common.check_controller_options(args)
     nominal = _nominal_plant(args.plant, args.model)
     disturbance = common.disturbance(args)  # a negative payload is refused here
-    check_can_hover(types.SimpleNamespace(params=disturbance.apply(nominal.params), disturbance=disturbance))
-    check_control_period(nominal, args.ts)
-    common.build_reference(args)
-    common.flight_volume(args)
+    fly.check_settings(args, types.SimpleNamespace(params=disturbance.apply(nominal.params),
+                                                   disturbance=disturbance,
+                                                   timestep=getattr(nominal, "timestep", None)))
 
 
 @functools.cache
