@@ -21,7 +21,7 @@ COMMANDS = ("fly", "check", "figures", "render", "replay", "compare", "bench", "
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit code 2 (argparse's own convention)
-        self.exit(2, f"quadsim: error: {message} (see quadsim {self.prog.split()[-1]} --help)\n")
+        self.exit(2, f"quadsim: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

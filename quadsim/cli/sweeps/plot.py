@@ -85,6 +85,8 @@ def figure(rows: list[dict[str, str]], *, x: str, y: str, hue: str | None = None
                         alpha=0.15)
     if categories is not None:
         ax.set_xticks(range(len(categories)), categories)
+    elif min(positions.values()) > 0 and max(positions.values()) >= 50 * min(positions.values()):
+        ax.set_xscale("log")  # weights swept by decades (R = 1, 10, 100) read evenly on a log axis
     ax.set_xlabel(x)
     ax.set_ylabel(f"{y} (rate)" if all(r[y] in ("true", "false", "") for r in rows) else y)
     ax.grid(alpha=0.3)
