@@ -149,6 +149,7 @@ class MergedLinearMPC:
             "r": self.settings.r,
             "ts": self.ts,
             "terminal_set": self.settings.terminal_set,
+            "fallback_plan_steps": self.settings.fallback_plan_steps,
             "limits": {name: _json_limits(mpc.limits) for name, mpc in self.mpcs.items()},
         }
 

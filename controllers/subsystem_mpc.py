@@ -28,7 +28,8 @@ which its Hessian is a multiple of the identity and its linear term zero (see
 ``SubsystemMPC._condense``): per step only the bound vectors change, and each solve is
 warm-started from the previous one (skipped when c = 0 is feasible, which is then optimal). A
 failed solve falls back to the rest of the previous plan (feasible for the model by
-construction), then to the saturated LQR law, and says so in the step's diagnostics.
+construction) for a few steps, then to the saturated LQR law, and says so in the step's
+diagnostics.
 """
 
 from __future__ import annotations
@@ -66,6 +67,10 @@ class MPCSettings:
             the terminal cost only.
         eps_abs: QP tolerance; constraints hold to about this (course units).
         max_iter: QP (outer) iteration limit; beyond it the step falls back.
+        fallback_plan_steps: consecutive failed steps flown on the rest of the last good plan
+            before the saturated LQR takes over. The plan is open loop: on a plant that differs
+            from the model (a payload) replaying it for the whole horizon (8 s) drifts far; the
+            LQR feeds back the measured state.
     """
 
     horizon: int = 40
@@ -74,8 +79,11 @@ class MPCSettings:
     terminal_set: bool = True
     eps_abs: float = 1e-8
     max_iter: int = 60
+    fallback_plan_steps: int = 5
 
     def __post_init__(self) -> None:
+        if self.fallback_plan_steps < 0:
+            raise ValueError(f"fallback_plan_steps must be >= 0, got {self.fallback_plan_steps}")
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
             raise ValueError(f"horizon N must be an integer >= 1, got {self.horizon!r}")
         if not (np.isfinite(self.r) and self.r > 0):
@@ -341,6 +349,7 @@ class SubsystemMPC:
         from the last flight's final solve changed the next flight's plans by ~1e-8.
         """
         self._plan: np.ndarray | None = None  # absolute inputs still ahead in the last good plan
+        self._failures = 0  # consecutive steps without a solution
         self._qp = self._build_qp()
 
     def target(self, r: float = 0.0, d: float = 0.0) -> tuple[np.ndarray, float]:
@@ -423,15 +432,18 @@ class SubsystemMPC:
         dx0_c = np.concatenate([dx0, c])
         u_pred = us + self._input_map @ dx0_c
         x_pred = (self._pred_map @ dx0_c).reshape(-1, self.sub.nx) + xs
-        self._plan = u_pred[1:]
+        self._plan, self._failures = u_pred[1:], 0
         # The input bounds hold exactly, not only to the solver tolerance.
         u0 = min(max(float(u_pred[0]), self.limits.u_min), self.limits.u_max)
         return Solution(u0, "solved", iterations, x_pred, u_pred, False, (xs, us))
 
     def _fallback(self, x: np.ndarray, xs: np.ndarray, us: float, iterations: int, why: str) -> Solution:
-        """The rest of the last good plan while it lasts, then the saturated LQR law."""
+        """The rest of the last good plan for a few steps, then the saturated LQR law."""
         N = self.settings.horizon
+        self._failures += 1
         planned = self._plan if self._plan is not None else np.zeros(0)
+        if self._failures > self.settings.fallback_plan_steps:
+            planned = np.zeros(0)
         how = "previous plan" if len(planned) else "saturated LQR"
         u_pred, x_pred = np.empty(N), np.empty((N + 1, self.sub.nx))
         x_pred[0] = x

@@ -319,6 +319,24 @@ def test_failing_linear_qps_fall_back_to_the_plan_then_the_lqr_and_the_flight_go
     assert [d.status for d in logged.diagnostics] == statuses and logged.summary()["fallbacks"] == summary["fallbacks"]
 
 
+def test_the_open_loop_plan_is_replayed_for_a_few_failed_steps_only(monkeypatch):
+    from controllers.subsystem_mpc import MPCSettings, SubsystemMPC
+
+    mpc = SubsystemMPC(_nominal_quad().decompose(0.2)["x"], settings=MPCSettings(fallback_plan_steps=5))
+    far = np.array([0.0, 0.0, 0.0, 3.0])  # 3 m away: the LQR input breaks its bound, the QP is needed
+    good = mpc.solve(far)
+    assert not good.fallback and good.iterations > 0
+    real_build = mpc._build_qp
+    monkeypatch.setattr(mpc, "_build_qp", lambda: _FailingQP(real_build()))
+    mpc._qp = mpc._build_qp()
+    sols = [mpc.solve(far) for _ in range(8)]
+    assert all(s.fallback for s in sols)
+    assert [s.status.endswith("previous plan") for s in sols] == [True] * 5 + [False] * 3
+    np.testing.assert_allclose([s.u for s in sols[:5]], good.u_pred[1:6])
+    # Then the saturated LQR, from the measured state: u = clip(-K x) = the bound here.
+    assert all(s.status.endswith("saturated LQR") and s.u == pytest.approx(mpc.limits.u_min) for s in sols[5:])
+
+
 def test_a_non_finite_physics_state_stops_the_run(tmp_path):
     plant = MujocoPlant()
 
