@@ -26,17 +26,30 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
+    return _build()[0]
+
+
+def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
     parser = _Parser(prog="quadsim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(f"quadsim.cli.{name}").register(sub)
-    return parser
+    return parser, sub.choices
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    """Parse argv; an unknown option is reported by the subcommand's parser (its --help)."""
+    parser, subcommands = _build()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the ``quadsim`` command; returns the exit code (0 ok, 1 a run ended early, 2 a mistake)."""
     try:
-        args = build_parser().parse_args(argv)
+        args = _parse(argv)
     except SystemExit as exc:  # argparse's --help (0) and option errors (2), as a return value
         return int(exc.code or 0)
     # SIGTERM (a job scheduler, `kill`) unwinds like Ctrl-C, so that logs are finished and
