@@ -99,14 +99,17 @@ def replaced_atomically(path: Path) -> Iterator[Path]:
         yield partial
         # mkstemp's file is private (0600); give the result the mode a plain open() would, or
         # keep the mode of the file it replaces.
-        mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
+        mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_UMASK
         os.chmod(partial, mode)
         os.replace(partial, path)
     finally:
         partial.unlink(missing_ok=True)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
+def _read_umask() -> int:
+    mask = os.umask(0)  # the only way to read it; done once, at import, before any threads write
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()

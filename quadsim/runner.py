@@ -380,6 +380,8 @@ def simulate(
                     break
         except KeyboardInterrupt:  # a second Ctrl-C, or a caller's own SIGINT handling off the main thread
             status, reason = RunStatus.INTERRUPTED, f"interrupted at t = {len(u_log) * ts:.1f} s"
+        if stop.signal and status is RunStatus.COMPLETE:  # it came during the last step
+            status, reason = RunStatus.INTERRUPTED, f"stopped by {stop.signal} during the last step"
 
     # A step interrupted half-way may have appended to some lists only: cut to a consistent length.
     k = min(len(u_log), len(ua_log), len(diag_log), len(x_log) - 1, len(ref_log) - 1)

@@ -72,6 +72,7 @@ FLY_MISTAKES = {
     "negative inertia": (lambda d: ["--model", _variant(d, 'diaginertia="10 10 15"', 'diaginertia="10 -10 15"')],
                          ["cannot compile"]),
     "duration 0": (["--duration", "0"], ["--duration", "must be > 0"]),
+    "duration under Ts": (["--duration", "0.1"], ["shorter than one control period"]),
     "Ts not a multiple": (["--ts", "0.123"], ["not a whole multiple", "choose e.g. Ts = 0.125"]),
     "horizon 0": (["--horizon", "0"], ["--horizon", "must be >= 1"]),
     "pole outside": (["--controller", "offset-free", "--poles", "0.1", "0.2", "1.2"], ["unit circle"]),

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
+import os
+import signal
+
 import numpy as np
 import pytest
 
@@ -77,6 +80,20 @@ def test_an_interrupt_ends_the_sinks_then_stops_a_caller_that_flies_many_runs(mj
             simulate(MujocoPlant(mj_model), _Const(U_TRIM, interrupt_at=0.6), ConstantReference(), duration=3.0,
                      sinks=[Sink()])
     assert len(ended) == 1 and ended[0].status is RunStatus.INTERRUPTED and len(ended[0].u) == 3
+
+
+def test_a_ctrl_c_during_the_last_step_still_stops_the_caller(mj_model):
+    class CtrlCAt(_Const):
+        def step(self, x, ref, t):
+            if abs(t - 0.8) < 1e-9:  # the last of five steps
+                os.kill(os.getpid(), signal.SIGINT)
+            return super().step(x, ref, t)
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(MujocoPlant(mj_model), CtrlCAt(U_TRIM), ConstantReference(), duration=1.0)
+    run = simulate(MujocoPlant(mj_model), CtrlCAt(U_TRIM), ConstantReference(), duration=1.0,
+                   stop_on_interrupt=True)
+    assert run.status is RunStatus.INTERRUPTED and "last step" in run.reason and len(run.u) == 5
 
 
 def test_a_duration_shorter_than_one_control_period_is_refused(mj_model):

@@ -357,6 +357,39 @@ def test_the_worker_lru_keeps_the_last_used():
     assert flight.CONTROLLER_CACHE == 8 and flight._CONTROLLERS.size == flight.CONTROLLER_CACHE
 
 
+def test_a_cancelled_task_is_an_interrupted_row_not_a_crash(cluster):
+    from distributed import Client
+
+    with Client(cluster.scheduler_address) as c:
+        future = c.submit(time.sleep, 30, pure=False)
+        future.cancel()  # what a lost scheduler connection does to every pending future
+        row = execute._outcome(future)
+    assert row["status"] == "interrupted" and "re-run" in row["reason"]
+
+
+def test_fresh_keeps_the_old_table_when_the_sweep_cannot_start(tmp_path, capsys):
+    spec, out = _spec(tmp_path, STEP), tmp_path / "kept.csv"
+    out.write_text("id,status\nabc,complete\n")
+    argv = ["sweep", str(spec), "--out", str(out), "--fresh", "--scheduler", "tcp://127.0.0.1:1"]
+    assert main(argv) == 2 and "cannot reach the Dask scheduler" in capsys.readouterr().err
+    assert out.read_text() == "id,status\nabc,complete\n" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "kept.csv", "step.toml"]
+
+
+def test_unwritable_sweep_outputs_are_refused_before_any_flight(tmp_path, capsys):
+    spec = _spec(tmp_path, STEP)
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    (tmp_path / "folder.csv").mkdir()
+    for argv, words in ((["sweep", str(spec), "--out", str(blocker / "t.csv")], "is a file, not a folder"),
+                        (["sweep", str(spec), "--out", str(tmp_path / "folder.csv")], "is a folder"),
+                        (["sweep-plot", str(spec), "--x", "r_weight", "--y", "success", "-o",
+                          str(blocker / "p.png")], "is a file, not a folder")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert words in err and len(err.splitlines()) == 1, err
+
+
 def test_a_flight_whose_worker_dies_is_interrupted_and_flown_again(cluster, tmp_path):
     """A worker killed mid-flight is the infrastructure, not the flight: interrupted, and re-run flies it."""
     from distributed import Client
@@ -383,11 +416,12 @@ def test_a_flight_whose_worker_dies_is_interrupted_and_flown_again(cluster, tmp_
     assert (again.skipped, again.flown) == (0, 1) and results.read(spec.out)[0]["status"] == "complete"
 
 
+# Flights of ~0.7 s each: long enough that the other two cannot finish before the signal lands.
 INTERRUPTED = """
 metrics = ["success", "position_rmse_m"]
 [fixed]
 reference = "hover"
-duration = 10
+duration = 30
 [grid]
 r_weight = [1, 2, 3]
 [[plot]]

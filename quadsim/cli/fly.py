@@ -18,6 +18,7 @@ from quadsim import outputs
 from quadsim.cli import common
 from quadsim.gl import GLUnavailable
 from quadsim.log import McapSink
+from quadsim.errors import QuadsimError
 from quadsim.params import load_model
 from quadsim.plants import check_can_hover
 from quadsim.quad import Quad
@@ -108,12 +109,15 @@ def check_settings(args: argparse.Namespace, plant) -> None:
     """Every check of a flight's settings that needs no controller (QuadsimError or ValueError).
 
     Options of another controller, rotors able to hover under the disturbance, Ts a multiple of
-    the physics step, the reference and the flight volume. ``plant`` needs only ``params``,
+    the physics step, at least one control step, the reference and the flight volume. ``plant`` needs only ``params``,
     ``disturbance`` and ``timestep`` (a sweep checks hundreds of flights against one plant).
     """
     common.check_controller_options(args)
     check_can_hover(plant)
     check_control_period(plant, args.ts)
+    if flight_duration(args) < args.ts:
+        raise QuadsimError(f"--duration {flight_duration(args):g} s is shorter than one control period "
+                           f"(--ts {args.ts:g} s); fly at least one step")
     common.build_reference(args)
     common.flight_volume(args)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from matplotlib.backend_bases import FigureCanvasBase
 
-from quadsim import plots
+from quadsim import outputs, plots
 from quadsim.cli import common
 from quadsim.errors import QuadsimError
 from quadsim.cli.sweeps import execute, results
@@ -68,6 +68,12 @@ def run(args: argparse.Namespace) -> int:
     raw = SP.load(args.spec) if args.spec is not None else {}
     name = args.spec.stem if args.spec is not None else None
     spec = SP.build(raw, name=name, params=args.param, out=args.out, logs=args.logs)
+    # Before any flight: a table or logs that cannot be written would lose the flights flown.
+    if spec.out.is_dir():
+        raise QuadsimError(f"--out {spec.out} is a folder; give the results table a .csv file name")
+    outputs.check_writable(spec.out.parent, option="--out")
+    if spec.log_dir is not None:
+        outputs.check_writable(spec.log_dir, option="--out (its logs folder)")
     planned = execute.plan(spec)
     if args.dry_run:
         _, done = execute.table(spec, planned) if not args.fresh else (None, set())
@@ -113,6 +119,7 @@ def _plot_path(output: Path | None, default: Path) -> Path:
     if output.suffix.lstrip(".").lower() not in formats:
         raise QuadsimError(f"-o {output} is neither a folder nor an image file name; end it in .png, .pdf "
                            f"or .svg (or another of {', '.join(sorted(formats))})")
+    outputs.check_writable(output.parent, option="-o")
     return output
 
 

@@ -105,9 +105,14 @@ def client(*, workers: int | None = None, scheduler: str | None = None) -> Itera
         if starting.signal is not None:
             raise KeyboardInterrupt
         yield c
-    finally:
+    except BaseException:
         with _interrupts_deferred():  # a second Ctrl-C must not leave workers behind
             _close(c, cluster)
+        raise
+    with _interrupts_deferred() as closing:
+        _close(c, cluster)
+    if closing.signal is not None:  # a Ctrl-C or SIGTERM while closing still stops the sweep
+        raise KeyboardInterrupt
 
 
 def _close(*things) -> None:
@@ -145,11 +150,11 @@ def _interrupts_deferred() -> Iterator[_Deferred]:
     # spawning thread, whatever its mask was: started here first, it leaves the mask alone.
     resource_tracker.ensure_running()
     previous = {s: signal.signal(s, deferred.handle) for s in (signal.SIGINT, signal.SIGTERM)}
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield deferred
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending Ctrl-C is handled here
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending Ctrl-C is handled here
         for s, handler in previous.items():
             signal.signal(s, handler)
 
@@ -162,8 +167,9 @@ def table(spec: SweepSpec, planned: dict[str, dict], *,
         QuadsimError: the table holds rows this spec does not fly (another spec's, or this one
             before its settings changed): mixing them would put them into its plots.
     """
-    if fresh:
-        spec.out.unlink(missing_ok=True)
+    if fresh and spec.out.exists():
+        # Set aside, not deleted: restored if the sweep fails before writing a row (see run).
+        os.replace(spec.out, _set_aside(spec))
     results = R.ResultsTable(spec.out, R.columns(spec.metrics))
     foreign = set(results.rows()) - set(planned)
     if foreign:
@@ -173,9 +179,30 @@ def table(spec: SweepSpec, planned: dict[str, dict], *,
     return results, results.finished() & set(planned)
 
 
+def _set_aside(spec: SweepSpec):
+    return spec.out.with_name(f".{spec.out.name}.before-fresh")
+
+
 def run(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
         fresh: bool = False) -> SweepResult:
-    """Fly every flight of ``spec`` not already finished in its table; rows appended as they finish."""
+    """Fly every flight of ``spec`` not already finished in its table; rows appended as they finish.
+
+    With ``fresh`` the old table is set aside, and put back if the sweep fails (an unreachable
+    scheduler) before its first row is written.
+    """
+    old = _set_aside(spec)
+    try:
+        result = _run(spec, workers=workers, scheduler=scheduler, fresh=fresh)
+    except BaseException:
+        if old.exists() and not spec.out.exists():
+            os.replace(old, spec.out)
+        raise
+    finally:
+        old.unlink(missing_ok=True)
+    return result
+
+
+def _run(spec: SweepSpec, *, workers: int | None, scheduler: str | None, fresh: bool) -> SweepResult:
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -226,9 +253,16 @@ def _outcome(future) -> dict:
     row (flown again on the next run); anything else (say, a worker without quadsim) is ``error``."""
     from distributed import KilledWorker
 
-    exc = future.exception()
-    if exc is None:
-        return future.result()
+    lost = {"status": RunStatus.INTERRUPTED.value, "reason": "its task was cancelled (the connection to the "
+            "scheduler was lost?); re-run to fly it"}
+    if future.status == "cancelled":
+        return lost
+    try:
+        exc = future.exception()
+        if exc is None:
+            return future.result()
+    except asyncio.CancelledError:  # a BaseException: it would escape every handler
+        return lost
     reason = f"{type(exc).__name__}: {exc}"
     if isinstance(exc, (KilledWorker, OSError, TimeoutError, asyncio.CancelledError)):  # CommClosedError too
         return {"status": RunStatus.INTERRUPTED.value,
