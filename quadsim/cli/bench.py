@@ -34,11 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    benches = common.collect(BENCH_MODULES, "BENCHMARKS")
-    if args.list:
-        print("\n".join(benches))
+    choice = common.chosen(args, BENCH_MODULES, "BENCHMARKS", "benchmark(s)", "bench")
+    if choice is None:
         return 0
-    selected = common.select(benches, args.names, "benchmark(s)", "bench")
+    benches, selected = choice
     if args.write and args.quick:
         raise ValueError("--write records a real run; drop --quick")
     if args.write:

@@ -30,12 +30,8 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
 }
 
 
-# The controller-specific options (argparse dests) and their defaults; each controller reads its
-# own, and giving one to a controller that ignores it is refused rather than silently dropped.
-CONTROLLER_OPTION_DEFAULTS: dict[str, Any] = {
-    "q_weight": None, "r_weight": None, "poles": None,
-    "solver": "fast", "nmpc_kinematics": "course", "tilt_limit": None, "nmpc_compile": False,
-}
+# The controller-specific options (argparse dests) each controller reads; giving one to a
+# controller that ignores it is refused rather than silently dropped.
 CONTROLLER_OPTIONS: dict[str, tuple[str, ...]] = {
     "linear": ("q_weight", "r_weight"),
     "offset-free": ("q_weight", "r_weight", "poles"),
@@ -43,9 +39,17 @@ CONTROLLER_OPTIONS: dict[str, tuple[str, ...]] = {
 }
 
 
+@functools.cache
+def _controller_option_defaults() -> dict[str, Any]:
+    """Each controller-specific option's default, as :func:`add_controller_options` declares it."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_controller_options(parser)
+    return {dest: parser.get_default(dest) for dest in dict.fromkeys(sum(CONTROLLER_OPTIONS.values(), ()))}
+
+
 def check_controller_options(args: argparse.Namespace) -> None:
     """Refuse options of another controller (e.g. --poles with the linear MPC) with one line."""
-    foreign = [dest for dest, default in CONTROLLER_OPTION_DEFAULTS.items()
+    foreign = [dest for dest, default in _controller_option_defaults().items()
                if dest not in CONTROLLER_OPTIONS.get(args.controller, ()) and getattr(args, dest, default) != default]
     if foreign:
         options = ", ".join("--" + d.replace("_", "-") for d in foreign)
@@ -118,10 +122,10 @@ def add_controller_options(parser: argparse.ArgumentParser) -> None:
                         help="linear MPC: input weight R (default 100; the report compares 1, 10, 100)")
     parser.add_argument("--poles", nargs=3, type=finite_float, default=None, metavar=("P1", "P2", "P3"),
                         help="offset-free: observer poles of (z_dot, z, d) (default 0.1 0.2 0.3)")
-    parser.add_argument("--solver", choices=("fast", "ipopt"), default=CONTROLLER_OPTION_DEFAULTS["solver"],
+    parser.add_argument("--solver", choices=("fast", "ipopt"), default="fast",
                         help="NMPC solver path")
     parser.add_argument("--nmpc-kinematics", choices=("course", "rigid"),
-                        default=CONTROLLER_OPTION_DEFAULTS["nmpc_kinematics"],
+                        default="course",
                         help="attitude kinematics of the NMPC's prediction model")
     parser.add_argument("--tilt-limit", type=positive_float, default=None, metavar="RAD",
                         help="NMPC: soft limit on |roll| and |pitch| (slack-penalized; default none)")
@@ -183,6 +187,19 @@ def build_controller(name: str, quad: Quad, args: argparse.Namespace):
     """The controller ``name`` (imported only when asked for: casadi's solvers load slowly)."""
     module_name, factory = CONTROLLERS[name]
     return getattr(importlib.import_module(module_name), factory)(quad, args)
+
+
+def chosen(args: argparse.Namespace, module_names: tuple[str, ...], attribute: str, what: str,
+           command: str) -> tuple[dict, list[str]] | None:
+    """A registry command's table (see :func:`collect`) and the entries ``args.names`` asks for.
+
+    None when ``args.list`` was given: the names are printed instead.
+    """
+    registry = collect(module_names, attribute)
+    if args.list:
+        print("\n".join(registry))
+        return None
+    return registry, select(registry, args.names, what, command)
 
 
 def select(registry: dict, names: list[str], what: str, command: str) -> list[str]:

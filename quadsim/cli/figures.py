@@ -24,11 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    figures = common.collect(FIGURE_MODULES, "FIGURES")
-    if args.list:
-        print("\n".join(figures))
+    choice = common.chosen(args, FIGURE_MODULES, "FIGURES", "figure(s)", "figures")
+    if choice is None:
         return 0
-    selected = common.select(figures, args.names, "figure(s)", "figures")
+    figures, selected = choice
     outputs.check_writable(args.out, option="--out")
     args.out.mkdir(parents=True, exist_ok=True)  # figures are regenerated in place
     for name in selected:
