@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from pathlib import Path
 from typing import Protocol
 
@@ -20,7 +21,7 @@ import scipy.integrate
 from quadsim import state as S
 from quadsim.dynamics import Kinematics, dynamics
 from quadsim.errors import QuadsimError
-from quadsim.params import BODY_NAME, QuadParams, load_model, params_from_model
+from quadsim.params import BODY_NAME, DEFAULT_SCENE, QuadParams, load_model, params_from_model
 
 # Fine samples inside each control period, for smooth replay and video [s].
 DEFAULT_SAMPLE_DT = 0.02
@@ -105,6 +106,28 @@ class Plant(Protocol):
         """Fine samples (t offsets (k,), states (k, 12)) of the last step, end included."""
 
 
+def compiled_model(model: mujoco.MjModel | str | Path | None) -> mujoco.MjModel:
+    """``model`` itself, or the MJCF at that path (None: models/scene.xml) compiled and checked.
+
+    Compiled models are shared per path and modification time: a sweep builds a plant for every
+    flight, and compiling the MJCF was most of that (27 of 32 ms). Plants never change it (the
+    MuJoCo plant flies a private copy).
+    """
+    if isinstance(model, mujoco.MjModel):
+        return model
+    path = Path(model) if model is not None else DEFAULT_SCENE
+    try:
+        stamp = path.stat().st_mtime_ns
+    except OSError:
+        return load_model(path)  # which says what is wrong with the path
+    return _compiled(str(path.resolve()), stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(path: str, _stamp: int) -> mujoco.MjModel:
+    return load_model(path)
+
+
 def _applied(params: QuadParams, disturbance: Disturbance, u: np.ndarray) -> np.ndarray:
     return np.clip(np.asarray(u, dtype=float) + disturbance.bias, params.u_min, params.u_max)
 
@@ -164,7 +187,7 @@ class MujocoPlant:
         disturbance: Disturbance = Disturbance(),
         sample_dt: float = DEFAULT_SAMPLE_DT,
     ) -> None:
-        model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        model = compiled_model(model)
         # A private copy: a payload or a perturbation must never change the caller's model.
         self.model = copy.deepcopy(model)
         self.disturbance = disturbance
@@ -260,7 +283,7 @@ class AnalyticPlant:
         rtol: float = 1e-10,
         atol: float = 1e-12,
     ) -> None:
-        model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        model = compiled_model(model)
         self.kinematics = kinematics
         self.name = "analytic" if kinematics == "course" else "rigid"
         self.disturbance = disturbance

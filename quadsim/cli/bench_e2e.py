@@ -25,7 +25,6 @@ from quadsim.cli import common
 from quadsim.cli.bench_nmpc import QUICK_DURATION, QUICK_HORIZON, fly, nmpc_controllers, timing
 from quadsim.params import load_model
 from quadsim.plants import MujocoPlant
-from quadsim.quad import Quad
 from quadsim.references import LettersPath
 
 TF = 40.0
@@ -37,7 +36,7 @@ def bench_end_to_end(args: argparse.Namespace) -> dict[str, dict]:
     """Every controller along the 40 s path on MuJoCo: wall time, real-time factor, solve time, RMSE."""
     quick = getattr(args, "quick", False)
     horizon, duration = (QUICK_HORIZON, QUICK_DURATION) if quick else (None, TF)
-    quad = Quad()
+    quad = common.nominal_quad()
     controllers = {name: common.build_controller(name, quad, argparse.Namespace(horizon=horizon))
                    for name in ("linear", "offset-free")}
     nmpc = nmpc_controllers(quad, horizon=horizon or NmpcSettings.horizon, compiled=False)
@@ -71,7 +70,7 @@ def bench_plant(args: argparse.Namespace) -> dict[str, dict]:
     scale = 10 if getattr(args, "quick", False) else 1
     model = load_model()
     data = mujoco.MjData(model)
-    _, u_trim = Quad().trim()
+    _, u_trim = common.nominal_quad().trim()
     data.ctrl[:] = u_trim
     raw = _per_call_ms(lambda: mujoco.mj_step(model, data), PLANT_STEPS // scale)
     plant = MujocoPlant(model)

@@ -26,7 +26,7 @@ import numpy as np
 
 from controllers.linear_mpc import MergedLinearMPC
 from quadsim.plants import make_plant
-from quadsim.quad import Quad
+from quadsim.cli import common
 from quadsim.references import LettersPath
 from quadsim.runner import simulate
 
@@ -67,7 +67,7 @@ def _row(quantity: str, values: np.ndarray, target: str) -> dict:
 
 def bench_linear(args: argparse.Namespace) -> dict[str, dict]:
     """Per-step solve times and closed-loop wall time on the letters path."""
-    quad = Quad()
+    quad = common.nominal_quad()
     solve, step, step_cpu, loop, build, solved_by_qp = [], [], [], [], [], 0
     for _ in range(REPEATS):
         start = time.perf_counter()

@@ -50,7 +50,7 @@ from proxsuite import proxqp
 from controllers.linear_mpc import MergedLinearMPC
 from controllers.subsystem_mpc import MPCSettings, SubsystemMPC
 from quadsim.plants import make_plant
-from quadsim.quad import Quad
+from quadsim.cli import common
 from quadsim.references import LettersPath
 from quadsim.runner import simulate
 
@@ -75,7 +75,7 @@ Problems = list[dict[str, tuple[np.ndarray, float]]]  # per step: subsystem -> (
 
 def record_problems(horizon: int, duration: float) -> tuple[MergedLinearMPC, Problems]:
     """Fly the path once; return the controller and, per step, each subsystem's (state, reference)."""
-    controller = MergedLinearMPC(Quad(), settings=MPCSettings(horizon=horizon))
+    controller = MergedLinearMPC(common.nominal_quad(), settings=MPCSettings(horizon=horizon))
     run = simulate(make_plant("mujoco"), controller, LettersPath(), duration=duration)
     mpcs = controller.mpcs.items()
     problems = [{name: (x[list(mpc.sub.states)], float(ref[_REF_INDEX[name]])) for name, mpc in mpcs}

@@ -30,6 +30,7 @@ import numpy as np
 from controllers.nmpc import NmpcSettings, NonlinearMPC
 from controllers.nmpc_model import Weights, discrete_model, reference_selector, stage_cost_diagonal
 from quadsim.plants import make_plant
+from quadsim.cli import common
 from quadsim.quad import Quad
 from quadsim.references import ConstantReference, LettersPath
 from quadsim.runner import Command, Diagnostics, Run, WallClock, simulate
@@ -123,11 +124,10 @@ def fly(controller, reference, duration: float) -> Run:
 def timing(run: Run) -> dict:
     """Per-step solve time (median, p99, max) [ms], tracking and how the run ended."""
     s = run.summary()
-    solve = run.solve_ms
     return {
-        "median_ms": float(np.median(solve)),
-        "p99_ms": float(np.percentile(solve, 99)),
-        "max_ms": float(solve.max()),
+        "median_ms": s["solve_ms_median"],
+        "p99_ms": s["solve_ms_p99"],
+        "max_ms": s["solve_ms_max"],
         "rmse_m": s.get("path_rmse_m"),
         "final_error_m": s.get("final_position_error_m"),
         "fallbacks": s["fallbacks"],
@@ -172,7 +172,7 @@ def _compare(args: argparse.Namespace, reference, duration: float) -> dict[str, 
     horizon = QUICK_HORIZON if quick else NmpcSettings.horizon
     duration = QUICK_DURATION if quick else duration
     results = {}
-    controllers = nmpc_controllers(Quad(), horizon=horizon, compiled=not quick)
+    controllers = nmpc_controllers(common.nominal_quad(), horizon=horizon, compiled=not quick)
     for name, (controller, compile_s) in controllers.items():
         results[name] = {**timing(fly(controller, reference, duration)), "build_s": controller.build_s,
                          "compile_s": compile_s}

@@ -19,7 +19,6 @@ import numpy as np
 from quadsim.cli import common
 from quadsim.log import McapSink, read_run
 from quadsim.plants import make_plant
-from quadsim.quad import Quad
 from quadsim.references import LettersPath
 from quadsim.runner import simulate
 
@@ -31,9 +30,10 @@ QUICK_SECONDS = 0.4  # `--quick`: a few frames of each
 def _flight(sinks=(), repeats: int = 1) -> tuple[float, object]:
     """Fly the 40 s path (best wall time of `repeats`); returns (seconds, run)."""
     best, run = float("inf"), None
+    # Built once: simulate resets it before each flight.
+    controller = common.build_controller("linear", common.nominal_quad(), argparse.Namespace(ts=0.2, horizon=None))
     for _ in range(repeats):
         plant = make_plant("mujoco")
-        controller = common.build_controller("linear", Quad(), argparse.Namespace(ts=0.2, horizon=None))
         reference = LettersPath(tf=TF)
         info = {"controller": {"name": "linear", **controller.config()}, "plant": plant.name,
                 "disturbance": {"bias": 0.0, "payload": 0.0}, "reference": reference.config()}

@@ -40,17 +40,20 @@ CONTROLLER_OPTIONS: dict[str, tuple[str, ...]] = {
 
 
 @functools.cache
-def _controller_option_defaults() -> dict[str, Any]:
-    """Each controller-specific option's default, as :func:`add_controller_options` declares it."""
+def controller_option_defaults() -> dict[str, Any]:
+    """Every option of :func:`add_controller_options` (argparse dest) with its default."""
     parser = argparse.ArgumentParser(add_help=False)
     add_controller_options(parser)
-    return {dest: parser.get_default(dest) for dest in dict.fromkeys(sum(CONTROLLER_OPTIONS.values(), ()))}
+    return {a.dest: a.default for a in parser._actions}
 
 
 def check_controller_options(args: argparse.Namespace) -> None:
     """Refuse options of another controller (e.g. --poles with the linear MPC) with one line."""
-    foreign = [dest for dest, default in _controller_option_defaults().items()
-               if dest not in CONTROLLER_OPTIONS.get(args.controller, ()) and getattr(args, dest, default) != default]
+    defaults = controller_option_defaults()
+    specific = dict.fromkeys(sum(CONTROLLER_OPTIONS.values(), ()))
+    foreign = [dest for dest in specific
+               if dest not in CONTROLLER_OPTIONS.get(args.controller, ())
+               and getattr(args, dest, defaults[dest]) != defaults[dest]]
     if foreign:
         options = ", ".join("--" + d.replace("_", "-") for d in foreign)
         users = sorted({c for d in foreign for c, opts in CONTROLLER_OPTIONS.items() if d in opts})

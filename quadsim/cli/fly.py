@@ -98,7 +98,7 @@ def prepare(args: argparse.Namespace, *, controller: Controller | None = None) -
     info = {
         "controller": {"name": args.controller, **controller.config()},
         "plant": plant.name,
-        "disturbance": dataclasses.asdict(common.disturbance(args)),
+        "disturbance": dataclasses.asdict(plant.disturbance),
         "reference": reference.config(),
         "volume": {"lower": volume.lower, "upper": volume.upper},
     }

@@ -74,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
     outputs.check_writable(spec.out.parent, option="--out")
     if spec.log_dir is not None:
         outputs.check_writable(spec.log_dir, option="--out (its logs folder)")
-    planned = execute.plan(spec)
     if args.dry_run:
+        planned = execute.plan(spec)
         _, done = execute.table(spec, planned) if not args.fresh else (None, set())
         print(f"{len(planned)} flights ({len(done)} already in the table), results in {spec.out}")
         return 0

@@ -171,12 +171,13 @@ def table(spec: SweepSpec, planned: dict[str, dict], *,
         # Set aside, not deleted: restored if the sweep fails before writing a row (see run).
         os.replace(spec.out, _set_aside(spec))
     results = R.ResultsTable(spec.out, R.columns(spec.metrics))
-    foreign = set(results.rows()) - set(planned)
+    existing = results.rows()
+    foreign = set(existing) - set(planned)
     if foreign:
         raise QuadsimError(f"{spec.out} holds {len(foreign)} rows that this spec does not fly (another "
                            "spec's, or its settings changed); pass --out NEW.csv to keep both, or --fresh "
                            "to fly this spec into it from scratch")
-    return results, results.finished() & set(planned)
+    return results, results.finished(existing) & set(planned)
 
 
 def _set_aside(spec: SweepSpec):

@@ -101,9 +101,7 @@ def check(args: argparse.Namespace) -> None:
 @functools.cache
 def controller_settings() -> tuple[str, ...]:
     """The settings a controller is built from: fly's controller options, the controller and the model."""
-    parser = argparse.ArgumentParser(add_help=False)
-    common.add_controller_options(parser)
-    return ("controller", "model", *(a.dest for a in parser._actions if a.dest != "tf"))
+    return ("controller", "model", *(dest for dest in common.controller_option_defaults() if dest != "tf"))
 
 
 def _controller(args: argparse.Namespace) -> tuple[Controller, float]:

@@ -35,11 +35,9 @@ def _number(text: str) -> float | None:
         return None
 
 
-def _check(rows: list[dict[str, str]], x: str, y: str, hue: str | None) -> None:
+def _check(rows: list[dict[str, str]], y: str) -> None:
     if not rows:
         raise QuadsimError("the results table has no rows to plot")
-    for name in filter(None, (x, hue)):
-        S.normalize(name)
     if y not in rows[0]:
         raise QuadsimError(f"the table has no metric {y!r}; its columns: {', '.join(rows[0])}")
 
@@ -63,7 +61,7 @@ def figure(rows: list[dict[str, str]], *, x: str, y: str, hue: str | None = None
            title: str | None = None) -> Figure:
     """Metric ``y`` (mean and min-max per group) against setting ``x``, one line per ``hue`` value."""
     x, hue = S.normalize(x), S.normalize(hue) if hue else None
-    _check(rows, x, y, hue)
+    _check(rows, y)
     labels = [_setting_value(r, x) for r in rows]
     positions, categories = _positions(labels)
     series: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))

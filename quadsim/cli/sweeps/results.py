@@ -84,9 +84,9 @@ class ResultsTable:
             next(reader, None)
             return {r[0]: dict(zip(self.columns, r)) for r in reader if len(r) == len(self.columns)}
 
-    def finished(self) -> set[str]:
-        """Ids with a final status: a re-run skips them."""
-        return {i for i, r in self.rows().items() if r["status"] not in UNFINISHED}
+    def finished(self, rows: dict[str, dict[str, str]] | None = None) -> set[str]:
+        """Ids with a final status: a re-run skips them (of ``rows``, if already read)."""
+        return {i for i, r in (self.rows() if rows is None else rows).items() if r["status"] not in UNFINISHED}
 
     def append(self, row: dict[str, Any]) -> None:
         """Write one row and flush it to disk (so a killed sweep keeps it)."""
@@ -118,7 +118,8 @@ class ResultsTable:
         if not self.path.exists():  # nothing flown (e.g. the cluster was unreachable): no file
             return
         rows = self.rows()
-        ids = [i for i in order if i in rows] + [i for i in rows if i not in set(order)]
+        wanted = set(order)
+        ids = [i for i in order if i in rows] + [i for i in rows if i not in wanted]
         tmp = self.path.with_name(self.path.name + ".tmp")
         with tmp.open("w", newline="") as f:
             writer = csv.writer(f)
